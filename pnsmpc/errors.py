@@ -12,25 +12,37 @@ class PnsmpcError(Exception):
 
 
 class NetworkError(PnsmpcError, ValueError):
-    """A network description is inconsistent (built in Python, not read from a file)."""
+    """A network description is inconsistent.
+
+    Attributes
+    ----------
+    field : str or None
+        The offending field, e.g. ``"area[2].H"`` (tables counted from 1), or None.
+    detail : str
+        What was expected and what was found.
+    """
+
+    def __init__(self, field: str | None, detail: str) -> None:
+        self.field = field
+        self.detail = detail
+        super().__init__(f"{field}: {detail}" if field else detail)
 
 
 class NetworkFileError(NetworkError):
     """A network description file is missing, unreadable or malformed.
 
+    The message reads ``"<path>: <field>: <what was expected>, found <what>"``.
+
     Attributes
     ----------
     path : str
         The file that was read.
-    field : str or None
-        The offending field, e.g. ``"area[2].H"``, or None for file-level errors.
     """
 
-    def __init__(self, path: str, field: str | None, message: str) -> None:
+    def __init__(self, path: str, field: str | None, detail: str) -> None:
         self.path = str(path)
-        self.field = field
-        where = f"{self.path}: {field}" if field else self.path
-        super().__init__(f"{where}: {message}")
+        super().__init__(field, detail)
+        self.args = (f"{self.path}: {self}",)
 
 
 class ResultFileError(PnsmpcError, ValueError):
