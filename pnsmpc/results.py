@@ -1,0 +1,193 @@
+"""Closed-loop results as data, saved in the layout of the benchmark's ``dataSim.mat``.
+
+The ``.mat`` file holds the same variables as the reference files (``Ac, Bc, Lc, Cc, Dc,
+A, B, L, C, D, Ts, Q, R, S, N, xO, uO, Tsim, eta, Phi`` and the Simulink
+"structure with time" signals ``x``, ``deltaPref``, ``deltaPload``), so the benchmark's
+Simulink models can load it, plus pnsmpc's own per-step ``status``, ``path`` and
+``solveTime``.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.io as sio
+
+from pnsmpc.errors import ResultFileError
+
+SETUP_NAMES = ("Ac", "Bc", "Lc", "Cc", "Dc", "A", "B", "L", "C", "D", "Q", "R", "S")
+
+
+@dataclass
+class SimulationResult:
+    """One closed-loop experiment.
+
+    Attributes
+    ----------
+    name : str
+        Network (scenario) name.
+    scheme : str
+        Discretization used by the controller, ``"D"`` or ``"Dss"``.
+    controller : str
+        Controller label, e.g. ``"MPCzero"``.
+    x : ndarray, shape (Tsim + 1, n)
+        State ``x(k)``, k = 0..Tsim.
+    u : ndarray, shape (Tsim, m)
+        Applied input ``u(k)`` (``deltaPref``).
+    load : ndarray, shape (Tsim, p)
+        Load level ``dP_L(k)`` (``deltaPload``).
+    xO, uO : ndarray, shapes (Tsim, n), (Tsim, m)
+        Equilibrium state and input at each step.
+    eta, phi : float
+        Performance indexes (:mod:`pnsmpc.metrics`).
+    status : list of str
+        Controller status of each step (``"optimal"`` when the step was solved exactly).
+    path : list of str
+        How each step was solved (e.g. ``"active_set_map"``, ``"qp"``, ``"socp"``).
+    solve_time : ndarray, shape (Tsim,)
+        Wall time of each controller call [s].
+    Ts : float
+    N : int
+        MPC horizon.
+    setup : dict of str to ndarray
+        Model and weight matrices, stored under the reference files' names.
+    extras : dict
+        Anything else (not written to the ``.mat`` file).
+    """
+
+    name: str
+    scheme: str
+    controller: str
+    x: np.ndarray
+    u: np.ndarray
+    load: np.ndarray
+    xO: np.ndarray
+    uO: np.ndarray
+    eta: float
+    phi: float
+    status: list[str]
+    path: list[str]
+    solve_time: np.ndarray
+    Ts: float = 1.0
+    N: int = 15
+    setup: dict[str, np.ndarray] = field(default_factory=dict)
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def Tsim(self) -> int:
+        return self.u.shape[0]
+
+    @property
+    def all_optimal(self) -> bool:
+        """True when every step was solved to optimality."""
+        return all(s == "optimal" for s in self.status)
+
+
+def _signal(values: np.ndarray, time: np.ndarray, with_label: bool) -> dict[str, Any]:
+    signals: dict[str, Any] = {"values": values, "dimensions": np.array([[values.shape[1]]], dtype=float)}
+    if with_label:
+        signals["label"] = ""
+    out: dict[str, Any] = {"time": time.reshape(1, -1).astype(float), "signals": signals}
+    if with_label:
+        out["blockName"] = "simulatorPNS/To Workspace"
+    return out
+
+
+def result_to_mat_dict(result: SimulationResult) -> dict[str, Any]:
+    """The variables of the ``.mat`` file, as a dict for :func:`scipy.io.savemat`."""
+    T = result.Tsim
+    data: dict[str, Any] = {name: np.asarray(value, dtype=float) for name, value in result.setup.items()}
+    data.update({
+        "Ts": np.array([[result.Ts]]), "N": np.array([[float(result.N)]]), "Tsim": np.array([[float(T)]]),
+        "xO": result.xO, "uO": result.uO, "eta": np.array([[result.eta]]), "Phi": np.array([[result.phi]]),
+        "x": _signal(result.x, np.arange(T + 1), True),
+        "deltaPref": _signal(result.u, np.arange(T), False),
+        "deltaPload": _signal(result.load, np.arange(T), False),
+        "solveTime": result.solve_time.reshape(-1, 1),
+        "status": np.array(result.status, dtype=object).reshape(-1, 1),
+        "path": np.array(result.path, dtype=object).reshape(-1, 1),
+        "scenario": result.name, "discretization": result.scheme, "controller": result.controller,
+    })
+    return data
+
+
+def save_mat(result: SimulationResult, path: str | os.PathLike) -> None:
+    """Write a result as a ``dataSim.mat``-style file, atomically.
+
+    Parameters
+    ----------
+    result : SimulationResult
+    path : str or path-like
+        Target file; written through a temporary file in the same folder, so an
+        interrupted write leaves no partial file.
+    """
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        sio.savemat(tmp, result_to_mat_dict(result), do_compression=True, oned_as="column")
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _get(data: dict, name: str, path: str) -> Any:
+    if name not in data:
+        raise ResultFileError(f"{path}: variable {name!r} is missing")
+    return data[name]
+
+
+def _values(data: dict, name: str, path: str) -> np.ndarray:
+    value = _get(data, name, path)
+    try:
+        return np.asarray(value[0, 0]["signals"][0, 0]["values"], dtype=float)
+    except (IndexError, KeyError, ValueError, TypeError) as exc:
+        raise ResultFileError(f"{path}: {name}.signals.values: expected a structure with time, "
+                              f"found {type(value).__name__}") from exc
+
+
+def _text(data: dict, name: str) -> str:
+    value = np.asarray(data.get(name, ""))
+    return str(value.ravel()[0]) if value.size else ""
+
+
+def _strings(data: dict, name: str, count: int) -> list[str]:
+    if name not in data:
+        return [""] * count
+    return [str(np.asarray(s).ravel()[0]) if np.asarray(s).size else "" for s in np.asarray(data[name]).ravel()]
+
+
+def load_mat(path: str | os.PathLike) -> SimulationResult:
+    """Read a result written by :func:`save_mat` (or a reference ``dataSim.mat``).
+
+    Raises
+    ------
+    ResultFileError
+        If the file cannot be read or a required variable is missing or malformed.
+    """
+    p = str(path)
+    try:
+        data = sio.loadmat(p)
+    except (OSError, ValueError) as exc:
+        raise ResultFileError(f"{p}: cannot read a .mat file ({exc})") from exc
+    x, u, load = _values(data, "x", p), _values(data, "deltaPref", p), _values(data, "deltaPload", p)
+    T = u.shape[0]
+    if x.shape[0] != T + 1 or load.shape[0] != T:
+        raise ResultFileError(f"{p}: x has {x.shape[0]} rows and deltaPload {load.shape[0]} "
+                              f"but should have {T + 1} and {T} (deltaPref has {T})")
+    return SimulationResult(
+        name=_text(data, "scenario"), scheme=_text(data, "discretization"), controller=_text(data, "controller"),
+        x=x, u=u, load=load,
+        xO=np.asarray(_get(data, "xO", p), dtype=float), uO=np.asarray(_get(data, "uO", p), dtype=float),
+        eta=float(_get(data, "eta", p)[0, 0]), phi=float(_get(data, "Phi", p)[0, 0]),
+        status=_strings(data, "status", T), path=_strings(data, "path", T),
+        solve_time=np.asarray(data.get("solveTime", np.full((T, 1), np.nan)), dtype=float).ravel(),
+        Ts=float(_get(data, "Ts", p)[0, 0]), N=int(_get(data, "N", p)[0, 0]),
+        setup={name: np.asarray(data[name], dtype=float) for name in SETUP_NAMES if name in data},
+    )

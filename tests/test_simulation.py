@@ -1,0 +1,126 @@
+"""Plant simulation, metrics and result files against the benchmark's reference runs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from conftest import EXPERIMENTS
+from pnsmpc.discretize import discretize
+from pnsmpc.errors import ResultFileError
+from pnsmpc.metrics import eta_index, phi_index
+from pnsmpc.model import continuous_model
+from pnsmpc.plant import ExactPlant, IntegratorPlant
+from pnsmpc.results import load_mat, save_mat
+from pnsmpc.scenarios import load_scenario
+from pnsmpc.simulate import simulate_closed_loop
+
+
+@dataclass
+class _Step:
+    u: np.ndarray
+    status: str = "optimal"
+    path: str = "replay"
+
+
+class Replay:
+    """Applies a stored input sequence, checking it is fed the stored loads."""
+
+    def __init__(self, u, load):
+        self.u, self.load, self.k = u, load, 0
+
+    def step(self, x, load):
+        np.testing.assert_array_equal(load, self.load[self.k])
+        self.k += 1
+        return _Step(self.u[self.k - 1])
+
+
+@pytest.mark.parametrize("key", EXPERIMENTS)
+def test_metrics_reproduce_reference(reference, key):
+    # eta and Phi stored in each dataSim.mat, recomputed from its stored x, deltaPref, deltaPload
+    ref = reference[key]
+    net = load_scenario(key.split("/")[0])
+    Ex, Eu = net.equilibrium_maps()
+    np.testing.assert_array_equal(ref["load"] @ Ex.T, ref["xO"])
+    np.testing.assert_array_equal(ref["load"] @ Eu.T, ref["uO"])
+    np.testing.assert_array_equal(net.load_profile(), ref["load"])
+    eta = eta_index(ref["x"], ref["u"], ref["xO"], ref["uO"], ref["Q"], ref["R"])
+    phi = phi_index(ref["x"][:, net.theta_indices()], net.tie_indices(), 1.0, 100)
+    stored = reference.indexes[key]
+    assert abs(eta - stored["eta"]) <= 1e-10
+    assert abs(phi - stored["Phi"]) <= 1e-10
+
+
+@pytest.mark.parametrize("key", ["scenario1/D_MPCzero", "scenario2/Dss_MPCfull", "scenario3/Dss_MPCdiag"])
+def test_exact_plant_reproduces_reference_states(reference, key):
+    # The reference x was produced by Simulink (variable-step ode45) applying deltaPref to the
+    # continuous plant; it departs from the exact ZOH solution by at most 6.9e-9 over the 18
+    # files (measured), hence 1e-8 here and 1e-9 on the indexes (measured 3.4e-10 at worst).
+    ref = reference[key]
+    net = load_scenario(key.split("/")[0])
+    res = simulate_closed_loop(net, Replay(ref["u"], ref["load"]), label="replay")
+    np.testing.assert_allclose(res.x, ref["x"], rtol=0, atol=1e-8)
+    assert abs(res.eta - reference.indexes[key]["eta"]) <= 1e-9
+    assert abs(res.phi - reference.indexes[key]["Phi"]) <= 1e-9
+
+
+def test_integrator_plant_agrees_with_exact_plant(reference):
+    ref = reference["scenario2/D_MPCzero"]
+    net = load_scenario(2)
+    model = continuous_model(net)
+    exact, integ = ExactPlant(model), IntegratorPlant(model, tol=1e-12)
+    rng = np.random.default_rng(0)
+    for k in (0, 5, 20, 40, 77):
+        x = ref["x"][k] + 1e-3 * rng.standard_normal(net.n_states)
+        a = exact.step(x, ref["u"][k], ref["load"][k])
+        b = integ.step(x, ref["u"][k], ref["load"][k])
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-10)
+    closed = simulate_closed_loop(net, Replay(ref["u"], ref["load"]), plant="cvodes")
+    replay = simulate_closed_loop(net, Replay(ref["u"], ref["load"]), plant="exact")
+    np.testing.assert_allclose(closed.x, replay.x, rtol=0, atol=1e-10)
+
+
+def test_mat_round_trip(tmp_path, reference):
+    ref = reference["scenario3/D_MPCzero"]
+    net = load_scenario(3)
+    model = discretize(continuous_model(net), "Dss")
+    res = simulate_closed_loop(net, Replay(ref["u"], ref["load"]), model=model, label="MPCzero")
+    path = tmp_path / "dataSim.mat"
+    save_mat(res, path)
+    back = load_mat(path)
+    for name in ("x", "u", "load", "xO", "uO", "solve_time"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(res, name), err_msg=name)
+    assert (back.eta, back.phi, back.status, back.path) == (res.eta, res.phi, res.status, res.path)
+    assert (back.name, back.scheme, back.controller, back.N, back.Ts) == ("scenario3", "Dss", "MPCzero", 15, 1.0)
+    assert back.setup.keys() == res.setup.keys()
+    for name, value in res.setup.items():
+        np.testing.assert_array_equal(back.setup[name], value, err_msg=name)
+    assert [p.name for p in tmp_path.iterdir()] == ["dataSim.mat"]
+
+
+def test_mat_layout_matches_reference_structure(tmp_path, reference):
+    import scipy.io as sio
+
+    ref = reference["scenario1/D_MPCzero"]
+    net = load_scenario(1)
+    model = discretize(continuous_model(net), "D")
+    res = simulate_closed_loop(net, Replay(ref["u"], ref["load"]), model=model)
+    save_mat(res, tmp_path / "d.mat")
+    d = sio.loadmat(tmp_path / "d.mat")
+    x = d["x"][0, 0]
+    assert set(x.dtype.names) == {"time", "signals", "blockName"}
+    assert x["time"].shape == (1, 101) and x["signals"][0, 0]["values"].shape == (101, 16)
+    assert set(d["deltaPref"][0, 0].dtype.names) == {"signals", "time"}
+    assert d["deltaPload"][0, 0]["signals"][0, 0]["values"].shape == (100, 4)
+    for name in ("Ac", "Bc", "Lc", "A", "B", "L", "Q", "R", "S", "xO", "uO", "eta", "Phi", "N", "Ts", "Tsim"):
+        assert name in d, name
+
+
+def test_load_mat_reports_missing_variable(tmp_path):
+    import scipy.io as sio
+
+    sio.savemat(tmp_path / "bad.mat", {"eta": 1.0})
+    with pytest.raises(ResultFileError, match=r"bad\.mat: variable 'x' is missing"):
+        load_mat(tmp_path / "bad.mat")
