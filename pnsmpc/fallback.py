@@ -1,0 +1,61 @@
+"""Soft-constrained re-solve used when P^N has no (verified) solution.
+
+State rows and the terminal equality are relaxed with nonnegative slacks priced by an
+exact L1 penalty ``rho * sum(slacks)`` (for rho above the largest multiplier the soft
+problem has the same solution as P^N whenever P^N is feasible); the input bounds stay
+hard, so the problem is always feasible and the returned input is always admissible.
+For the ellipsoidal terminal the ellipsoid is dropped (its cost S is kept).  Solved
+with Clarabel (robust on the LP-like slack part).
+"""
+
+from __future__ import annotations
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+
+from pnsmpc.condensed import CondensedQp
+from pnsmpc.socp_terminal import clarabel_settings
+
+
+class SoftQp:
+    """min 1/2 z'Hz + (F th)'z + rho*1'(s + t)  s.t. inputs hard, state rows and x(N)=xO soft."""
+
+    def __init__(self, qp: CondensedQp, rho: float = 1e6) -> None:
+        self.qp = qp
+        self.rho = float(rho)
+        nz, r, ni = qp.nz, qp.n_rows, qp.n_input_rows
+        ns = r - ni
+        ne = qp.Aeq.shape[0]
+        nv = nz + ns + ne
+        blocks = [np.hstack((qp.Ain[:ni], np.zeros((ni, ns + ne)))),
+                  np.hstack((qp.Ain[ni:], -np.eye(ns), np.zeros((ns, ne)))),
+                  np.hstack((np.zeros((ns, nz)), -np.eye(ns), np.zeros((ns, ne)))),
+                  np.hstack((qp.Aeq, np.zeros((ne, ns)), -np.eye(ne))),
+                  np.hstack((-qp.Aeq, np.zeros((ne, ns)), -np.eye(ne)))]
+        self._A = sp.csc_matrix(np.vstack(blocks))
+        P = np.zeros((nv, nv))
+        P[:nz, :nz] = np.triu(qp.H)
+        self._P = sp.csc_matrix(P)
+        self._q_slack = np.full(ns + ne, self.rho)
+        self._cones = [clarabel.NonnegativeConeT(self._A.shape[0])]
+        self._settings = clarabel_settings(tol=1e-10)
+        self._ns, self._ne = ns, ne
+
+    def solve(self, theta: np.ndarray):
+        """Return (ok, z, max_slack) of the soft problem at theta."""
+        qp = self.qp
+        b_rows = qp.b0 + qp.bth @ theta
+        eq = qp.Eeq @ theta
+        b = np.concatenate((b_rows, np.zeros(self._ns), eq, -eq))
+        q = np.concatenate((qp.F @ theta, self._q_slack))
+        try:
+            sol = clarabel.DefaultSolver(self._P, q, self._A, b, self._cones,
+                                         self._settings).solve()
+        except Exception:  # noqa: BLE001 - any solver failure means "no soft solution"
+            return False, None, np.inf
+        x = np.array(sol.x)
+        if "Solved" not in str(sol.status) or not np.all(np.isfinite(x)):
+            return False, None, np.inf
+        z = np.clip(x[:qp.nz], qp.zlo, qp.zup)  # remove round-off outside the hard bounds
+        return True, z, float(x[qp.nz:].max(initial=0.0))
