@@ -1,0 +1,221 @@
+"""Run one benchmark experiment: network x discretization x MPC terminal design.
+
+:func:`run_experiment` is a module-level function of picklable arguments, so it can be
+sent to a ``concurrent.futures.ProcessPoolExecutor`` (spawn-safe). It never raises for
+a failing experiment: the failure is recorded in the returned record (``status``
+``"failed"`` and a ``reason``), so a sweep goes on with the other experiments.
+
+Record keys (kept stable, other tools read them): ``scenario`` (the network's name),
+``discretization``, ``mpc``, ``eta``, ``phi``, ``status`` (``"ok"``, ``"degraded"``,
+``"failed"``), ``reason``, ``steps``, ``steps_optimal``, ``status_counts``,
+``path_counts``, ``design``, ``paper``, and ``timings`` (the only values that change
+from one run to the next).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import sys
+import time
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from experiments.paper import paper_values
+from pnsmpc import Network, SimulationResult, continuous_model, discretize, simulate_closed_loop
+
+MPC_NAMES = ("full", "diag", "zero")
+DISCRETIZATION_NAMES = ("D", "Dss")
+
+
+@dataclass(frozen=True)
+class ExperimentSpec:
+    """One experiment to run.
+
+    Attributes
+    ----------
+    network : Network
+        The network (a built-in scenario or one read from a user file).
+    discretization : str
+        ``"D"`` or ``"Dss"``.
+    mpc : str
+        Terminal design: ``"full"``, ``"diag"`` or ``"zero"``.
+    solver : str
+        QP solver name passed to the controller (``"auto"`` lets it choose).
+    builtin : bool
+        True for the benchmark's scenarios: the record then carries the paper's values.
+    """
+
+    network: Network
+    discretization: str
+    mpc: str
+    solver: str = "auto"
+    builtin: bool = True
+
+    @property
+    def key(self) -> str:
+        """``"<scenario>/<discretization>_MPC<mpc>"``, also the output sub-folder."""
+        return f"{self.network.name}/{self.discretization}_MPC{self.mpc}"
+
+
+@dataclass
+class ExperimentOutcome:
+    """What :func:`run_experiment` returns: the JSON-ready record and the result (None if failed)."""
+
+    record: dict[str, Any]
+    result: SimulationResult | None
+
+
+@contextlib.contextmanager
+def native_stdout_silenced() -> Iterator[None]:
+    """Send file descriptor 1 to /dev/null meanwhile (solver libraries print banners there).
+
+    Python's ``sys.stdout`` is flushed first, so nothing written before is lost.
+    """
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no fd 1 (e.g. embedded): nothing to silence
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _finite(value: float | None) -> float | None:
+    return float(value) if value is not None and math.isfinite(value) else None
+
+
+def _design(spec: ExperimentSpec, model: Any) -> tuple[Any, dict[str, float]]:
+    """Certified terminal ingredients for MPCfull/MPCdiag (None for MPCzero) and their timings."""
+    if spec.mpc == "zero":
+        return None, {}
+    from pnsmpc.terminal import design_terminal_ingredients
+
+    net = spec.network
+    start = time.perf_counter()
+    design = design_terminal_ingredients(model.A, model.B, net.Q_matrix(), net.R_matrix(),
+                                         net.theta_max, net.u_max, spec.mpc)
+    return design, {"design_time": time.perf_counter() - start,
+                    "lmi_compile_time": float(design.compile_time),
+                    "lmi_solve_time": float(design.solve_time)}
+
+
+def _design_info(spec: ExperimentSpec, design: Any) -> dict[str, Any] | None:
+    if design is None:
+        return None
+    cert = design.certificate
+    return {"structure": spec.mpc, "lmi_status": str(design.status), "certified": bool(cert.passed),
+            "level": float(design.level), "failures": list(getattr(cert, "failures", []))}
+
+
+def _classify(result: SimulationResult, design: Any) -> tuple[str, str | None]:
+    steps = len(result.status)
+    bad = steps - sum(s == "optimal" for s in result.status)
+    if not (math.isfinite(result.eta) and math.isfinite(result.phi)):
+        return "failed", "the closed loop produced non-finite eta or Phi"
+    reasons = []
+    if bad:
+        others = Counter(s for s in result.status if s != "optimal")
+        detail = ", ".join(f"{k}: {v}" for k, v in sorted(others.items()))
+        reasons.append(f"{bad} of {steps} steps not solved to optimality ({detail})")
+    if design is not None and not design.certificate.passed:
+        reasons.append("terminal design not certified: " + "; ".join(design.certificate.failures))
+    return ("degraded", "; ".join(reasons)) if reasons else ("ok", None)
+
+
+def base_record(spec: ExperimentSpec) -> dict[str, Any]:
+    """The record's identity fields and the paper's values (before running).
+
+    Parameters
+    ----------
+    spec : ExperimentSpec
+
+    Returns
+    -------
+    dict
+        ``scenario``, ``discretization``, ``mpc``, ``paper`` and empty result fields.
+    """
+    paper = paper_values(spec.network.name, spec.discretization, spec.mpc) if spec.builtin else None
+    return {
+        "scenario": spec.network.name, "discretization": spec.discretization, "mpc": spec.mpc,
+        "eta": None, "phi": None, "status": "failed", "reason": None, "solver": spec.solver,
+        "steps": 0, "steps_optimal": 0, "status_counts": {}, "path_counts": {}, "design": None,
+        "paper": None if paper is None else {"eta": paper[0], "phi": paper[1]},
+        "timings": {},
+    }
+
+
+def run_experiment(spec: ExperimentSpec) -> ExperimentOutcome:
+    """Run one experiment and summarize it.
+
+    Parameters
+    ----------
+    spec : ExperimentSpec
+
+    Returns
+    -------
+    ExperimentOutcome
+        The record (see the module docstring) and the ``SimulationResult``; a failure
+        (infeasible design, solver error, ...) gives ``status == "failed"`` with a
+        ``reason`` and ``result = None`` instead of raising.
+    """
+    with native_stdout_silenced():
+        return _run(spec)
+
+
+def _run(spec: ExperimentSpec) -> ExperimentOutcome:
+    from pnsmpc.controller import CentralizedMpc
+    from pnsmpc.mpc_problem import MpcProblem
+
+    record = base_record(spec)
+    timings: dict[str, float] = {}
+    record["timings"] = timings
+    wall = time.perf_counter()
+    net = spec.network
+    try:
+        model = discretize(continuous_model(net), spec.discretization, net.Ts)
+        design, design_times = _design(spec, model)
+        timings.update(design_times)
+        record["design"] = _design_info(spec, design)
+        start = time.perf_counter()
+        problem = MpcProblem.for_power_network(
+            model.A, model.B, model.L, theta_max=net.theta_max, u_max=net.u_max, N=net.mpc.N,
+            q_diag=net.mpc.Q, r=net.mpc.R, terminal="zero" if design is None else "ellipsoid",
+            S=None if design is None else design.S, level=1.0 if design is None else design.level)
+        ctrl = CentralizedMpc(problem, solver=spec.solver)
+        timings["controller_build_time"] = time.perf_counter() - start
+        start = time.perf_counter()
+        result = simulate_closed_loop(net, ctrl, model=model, S=None if design is None else design.S,
+                                      label=f"MPC{spec.mpc}")
+        timings["simulation_time"] = time.perf_counter() - start
+    except Exception as exc:  # a failed experiment is recorded, the sweep goes on
+        record["reason"] = f"{type(exc).__name__}: {exc}"
+        timings["wall_time"] = time.perf_counter() - wall
+        return ExperimentOutcome(record, None)
+    steps = np.asarray(result.solve_time, dtype=float)
+    timings.update(step_time_mean=float(steps.mean()), step_time_median=float(np.median(steps)),
+                   step_time_max=float(steps.max()), wall_time=time.perf_counter() - wall)
+    record["status"], record["reason"] = _classify(result, design)
+    record.update(
+        eta=_finite(result.eta), phi=_finite(result.phi), steps=len(result.status),
+        steps_optimal=sum(s == "optimal" for s in result.status),
+        status_counts=dict(sorted(Counter(result.status).items())),
+        path_counts=dict(sorted(ctrl.path_counts.items())),
+    )
+    paper = record["paper"]
+    if paper is not None and record["eta"] is not None and record["phi"] is not None:
+        paper.update(eta_diff=record["eta"] - paper["eta"], phi_diff=record["phi"] - paper["phi"])
+    return ExperimentOutcome(record, result)

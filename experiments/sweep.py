@@ -1,0 +1,242 @@
+"""Command line: run the benchmark's experiments and compare them with the paper.
+
+::
+
+    python -m experiments.sweep [--scenario 1 2 3] [--discretization D Dss] [--mpc full diag zero]
+                                [--network FILE.toml ...] [--solver qpoases] [--jobs N]
+                                [--out DIR] [--no-plots] [--quiet]
+
+With no arguments: the 18 experiments of the paper (3 scenarios x D/Dss x
+MPCfull/MPCdiag/MPCzero), tables printed with the paper's values beside ours. Into
+``--out`` (default ``results/``): ``results.json``, ``results.csv``, ``tables.md``,
+``<scenario>/<D|Dss>_MPC<mpc>/dataSim.mat`` per experiment and
+``<scenario>/<D|Dss>.png`` plots. Every argument is validated before anything runs.
+
+Exit codes: 0 every experiment ok; 1 some experiment failed or was degraded (recorded
+in the outputs, the others still ran); 2 bad usage or input (one line on stderr,
+nothing written); 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import os
+import re
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+from experiments.report import console_text, write_reports
+from experiments.runner import DISCRETIZATION_NAMES, MPC_NAMES, ExperimentOutcome, ExperimentSpec, run_experiment
+from pnsmpc import SCENARIO_NAMES, NetworkFileError, load_scenario, read_network, save_mat
+
+_SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+
+
+class UsageError(Exception):
+    """Bad command-line input: reported as one line on stderr, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, no usage dump
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``python -m experiments.sweep``."""
+    p = _Parser(prog="python -m experiments.sweep", description=__doc__.split("\n\n")[0])
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--scenario", nargs="+", default=None, metavar="S",
+                     help="built-in scenarios: 1 2 3 or scenario1 ... (default: all three)")
+    src.add_argument("--network", nargs="+", default=None, metavar="FILE.toml",
+                     help="user network files instead of the built-in scenarios (no paper comparison)")
+    p.add_argument("--discretization", nargs="+", default=list(DISCRETIZATION_NAMES), metavar="D",
+                   help="D and/or Dss (default: both)")
+    p.add_argument("--mpc", nargs="+", default=list(MPC_NAMES), metavar="M",
+                   help="full, diag and/or zero (default: all three)")
+    p.add_argument("--solver", default="auto", help="QP solver of the controller (default: auto = qpoases)")
+    p.add_argument("--jobs", type=int, default=1, metavar="N", help="parallel worker processes (default 1)")
+    p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results/)")
+    p.add_argument("--no-plots", action="store_true", help="do not draw the PNG plots")
+    p.add_argument("--quiet", action="store_true", help="no progress lines and no tables on the terminal")
+    return p
+
+
+def _pick(values: Sequence[str], allowed: Sequence[str], what: str, aliases: dict[str, str]) -> list[str]:
+    chosen = []
+    for value in values:
+        key = aliases.get(str(value).lower())
+        if key is None:
+            raise UsageError(f"unknown {what} {value!r}: expected one of {', '.join(allowed)}")
+        chosen.append(key)
+    return [a for a in allowed if a in chosen]  # canonical order, duplicates dropped
+
+
+def _networks(args: argparse.Namespace) -> tuple[list, bool]:
+    if args.network is None:
+        aliases = {n: n for n in SCENARIO_NAMES} | {n[-1]: n for n in SCENARIO_NAMES}
+        names = _pick(args.scenario or SCENARIO_NAMES, SCENARIO_NAMES, "scenario", aliases)
+        return [load_scenario(n) for n in names], True
+    nets, seen = [], {}
+    for path in args.network:
+        try:
+            net = read_network(path)
+        except NetworkFileError as exc:
+            raise UsageError(str(exc)) from None
+        if not _SAFE_NAME.match(net.name):
+            raise UsageError(f"{path}: name: expected letters, digits, '.', '_' or '-' (it names the output "
+                             f"folder), found {net.name!r}")
+        if net.name in seen:
+            raise UsageError(f"{path}: name: expected a name not used by another network file, "
+                             f"found {net.name!r} (also in {seen[net.name]})")
+        seen[net.name] = path
+        nets.append(net)
+    return nets, False
+
+
+def _check_solver(name: str) -> str:
+    if name == "auto":
+        return name
+    from pnsmpc.qp_backend import check_solver_name
+
+    try:
+        return check_solver_name(name)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _check_out(out: Path) -> None:
+    """Fail unless ``out`` is (or can be created as) a writable folder; writes nothing lasting."""
+    probe = out
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise UsageError(f"--out {out}: {probe} is not a folder")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=probe, prefix=".sweep-write-test.")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot write in {probe} ({exc.strerror or exc})") from None
+
+
+def resolve(args: argparse.Namespace) -> tuple[list[ExperimentSpec], Path]:
+    """Validate the parsed arguments and list the experiments, in a fixed order.
+
+    Raises
+    ------
+    UsageError
+        On any unknown name, bad network file, bad solver, bad ``--jobs`` or unwritable ``--out``.
+    """
+    discs = _pick(args.discretization, DISCRETIZATION_NAMES, "discretization", {d.lower(): d for d in DISCRETIZATION_NAMES})
+    mpcs = _pick(args.mpc, MPC_NAMES, "MPC", {m: m for m in MPC_NAMES} | {f"mpc{m}": m for m in MPC_NAMES})
+    nets, builtin = _networks(args)
+    solver = _check_solver(args.solver)
+    if args.jobs < 1:
+        raise UsageError(f"--jobs: expected an integer >= 1, found {args.jobs}")
+    out = Path(args.out)
+    _check_out(out)
+    specs = [ExperimentSpec(net, d, m, solver, builtin) for net in nets for d in discs for m in mpcs]
+    return specs, out
+
+
+def _progress(done: int, total: int, outcome: ExperimentOutcome) -> None:
+    rec = outcome.record
+    key = f"{rec['scenario']}/{rec['discretization']}_MPC{rec['mpc']}"
+    vals = "" if rec["eta"] is None else f"eta={rec['eta']:.6f} phi={rec['phi']:.6f}"
+    extra = f"  ({rec['reason']})" if rec["status"] != "ok" else ""
+    print(f"[{done:>2}/{total}] {key:<24} {rec['status']:<8} {vals}  {rec['timings'].get('wall_time', 0.0):.2f} s{extra}",
+          file=sys.stderr, flush=True)
+
+
+def _save(outcome: ExperimentOutcome, spec: ExperimentSpec, out: Path) -> None:
+    target = out / spec.key / "dataSim.mat"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if outcome.result is None:
+        target.unlink(missing_ok=True)  # no stale result from an earlier run
+    else:
+        save_mat(outcome.result, target)
+
+
+def run_all(specs: Sequence[ExperimentSpec], out: Path, jobs: int, quiet: bool) -> list[ExperimentOutcome]:
+    """Run the experiments (in ``jobs`` processes), saving each ``dataSim.mat`` as it finishes.
+
+    Returns
+    -------
+    list of ExperimentOutcome
+        In the order of ``specs``, whatever the order of completion.
+    """
+    outcomes: list[ExperimentOutcome | None] = [None] * len(specs)
+
+    def finish(k: int, outcome: ExperimentOutcome, done: int) -> None:
+        outcomes[k] = outcome
+        _save(outcome, specs[k], out)
+        if not quiet:
+            _progress(done, len(specs), outcome)
+
+    if jobs == 1:
+        for k, spec in enumerate(specs):
+            finish(k, run_experiment(spec), k + 1)
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(jobs, len(specs)), mp_context=ctx) as pool:
+            futures = {pool.submit(run_experiment, spec): k for k, spec in enumerate(specs)}
+            try:
+                for done, fut in enumerate(as_completed(futures), 1):
+                    finish(futures[fut], fut.result(), done)
+            except BaseException:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+    return [o for o in outcomes if o is not None]
+
+
+def _plots(specs: Sequence[ExperimentSpec], outcomes: Sequence[ExperimentOutcome], out: Path) -> None:
+    from experiments.plots import plot_scenario
+
+    groups: dict[tuple[str, str], tuple] = {}
+    for spec, outcome in zip(specs, outcomes):
+        if outcome.result is not None:
+            net, results = groups.setdefault((spec.network.name, spec.discretization), (spec.network, []))
+            results.append(outcome.result)
+    for (name, disc), (net, results) in groups.items():
+        plot_scenario(net, results, out / name / f"{disc}.png")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit code (see the module docstring)."""
+    args = build_parser().parse_args(argv)
+    try:
+        specs, out = resolve(args)
+    except UsageError as exc:
+        print(f"python -m experiments.sweep: error: {exc}", file=sys.stderr)
+        return 2
+    start = time.perf_counter()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        outcomes = run_all(specs, out, args.jobs, args.quiet)
+        records = [o.record for o in outcomes]
+        write_reports(records, out)
+        if not args.no_plots:
+            _plots(specs, outcomes, out)
+    except KeyboardInterrupt:
+        print("python -m experiments.sweep: interrupted", file=sys.stderr)
+        return 130
+    except OSError as exc:
+        print(f"python -m experiments.sweep: error: cannot write the results: {exc}", file=sys.stderr)
+        return 2
+    if not args.quiet:
+        print(console_text(records), end="")
+        bad = sum(r["status"] != "ok" for r in records)
+        print(f"{len(records)} experiments, {bad} not ok, {time.perf_counter() - start:.1f} s wall; "
+              f"results in {out}/", file=sys.stderr)
+    return 1 if any(r["status"] != "ok" for r in records) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
