@@ -165,9 +165,11 @@ class CentralizedMpc:
                 res = self.socp.solve(theta)
                 z, path, kkt, solver_status = (res.z, "socp", res.residual, res.status) \
                     if res.ok else (None, None, np.inf, res.status)
+                extras["polished"] = res.polished
             if z is not None:
                 status = "optimal"
-                extras = {"kkt": kkt, "polished": path in ("active_set_map", "qp", "socp")}
+                extras.setdefault("polished", path in ("active_set_map", "qp"))
+                extras["kkt"] = kkt
             else:
                 reason = "infeasible" if "infeas" in solver_status.lower() else "solver_failed"
                 z, status, path, extras = self._fallback(theta, load, reason, solver_status)
