@@ -1,0 +1,146 @@
+"""Synthetic network generator (pnsmpc.synthetic) and the sparse MPC formulation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pnsmpc import PnsmpcError, continuous_model, discretize, load_scenario, read_network, write_network
+from pnsmpc.synthetic import PARAMETER_RANGES, TIE_RANGE, grid_edges, synthetic_network
+
+
+def _connected(net) -> bool:
+    ids = net.area_ids
+    adj = {i: set() for i in ids}
+    for t in net.ties:
+        a, b = t.between
+        adj[a].add(b)
+        adj[b].add(a)
+    seen, todo = {ids[0]}, [ids[0]]
+    while todo:
+        for j in adj[todo.pop()] - seen:
+            seen.add(j)
+            todo.append(j)
+    return len(seen) == len(ids)
+
+
+@pytest.mark.parametrize("topology", ["ring_chords", "grid"])
+@pytest.mark.parametrize("M", [2, 3, 5, 10, 20, 50, 100])
+def test_generated_network_is_valid(M, topology):
+    net = synthetic_network(M, topology, seed=3)
+    assert net.n_areas == M and net.n_states == 4 * M
+    assert _connected(net)
+    for key, (lo, hi) in PARAMETER_RANGES.items():
+        vals = np.array([getattr(a, key) for a in net.areas])
+        assert np.all((vals >= lo) & (vals <= hi)), key
+    P = np.array([t.P for t in net.ties])
+    assert np.all((P >= TIE_RANGE[0]) & (P <= TIE_RANGE[1]))
+    assert len(net.load_steps) == M
+    u_max = {a.id: a.u_max for a in net.areas}
+    for s in net.load_steps:
+        assert 0.05 <= abs(s.level) <= 0.4 * u_max[s.area] + 1e-4
+        assert 5 <= s.time < net.Tsim
+    assert np.all(np.abs(net.load_profile()) <= 0.5 * net.u_max)
+
+
+def test_ring_has_ring_plus_chords():
+    net = synthetic_network(20, "ring_chords", seed=1, n_chords=7)
+    pairs = {frozenset(t.between) for t in net.ties}
+    assert len(pairs) == 27
+    assert all(frozenset((k, k % 20 + 1)) in pairs for k in range(1, 21))
+
+
+def test_grid_edges():
+    assert grid_edges(4) == [(0, 1), (0, 2), (1, 3), (2, 3)]
+    assert len(grid_edges(100)) == 180
+
+
+def test_seeded_and_streams_independent():
+    a = synthetic_network(10, seed=5)
+    assert a == synthetic_network(10, seed=5)
+    assert a != synthetic_network(10, seed=6)
+    b = synthetic_network(10, seed=5, n_load_steps=3)
+    assert a.areas == b.areas and a.ties == b.ties and len(b.load_steps) == 3
+    c = synthetic_network(10, seed=5, n_chords=0)
+    assert a.areas == c.areas
+
+
+def test_writes_an_ordinary_network_file(tmp_path):
+    net = synthetic_network(12, "grid", seed=2, Tsim=50)
+    path = tmp_path / "grid12.toml"
+    write_network(net, path)
+    assert read_network(path) == net
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"M": 1}, "M"), ({"M": 2.5}, "M"), ({"M": True}, "M"), ({"M": 5, "topology": "star"}, "topology"),
+    ({"M": 5, "seed": -1}, "seed"), ({"M": 5, "seed": None}, "seed"), ({"M": 5, "Tsim": 5}, "Tsim"),
+    ({"M": 5, "n_chords": -1}, "n_chords"), ({"M": 5, "n_chords": 6}, "n_chords"),
+    ({"M": 5, "topology": "grid", "n_chords": 2}, "n_chords"), ({"M": 5, "n_load_steps": -2}, "n_load_steps"),
+])
+def test_invalid_arguments(kwargs, field):
+    with pytest.raises(ValueError) as info:
+        synthetic_network(**kwargs)
+    assert isinstance(info.value, PnsmpcError)
+    assert info.value.field == field
+    assert "expected" in str(info.value)
+
+
+def test_cli_writes_file(tmp_path):
+    from pnsmpc.synthetic import main
+
+    out = tmp_path / "s.toml"
+    assert main(["6", "--topology", "grid", "--seed", "4", "--out", str(out)]) == 0
+    assert read_network(out) == synthetic_network(6, "grid", seed=4)
+
+
+# --------------------------------------------------------------------------- sparse MPC
+def _problem(net, scheme):
+    from pnsmpc.mpc_problem import MpcProblem
+
+    mod = discretize(continuous_model(net), scheme, net.Ts)
+    return mod, MpcProblem.for_power_network(mod.A, mod.B, mod.L, theta_max=net.theta_max,
+                                             u_max=net.u_max, N=net.mpc.N)
+
+
+@pytest.mark.parametrize("solver", ["hpipm", "osqp", "qrqp"])
+@pytest.mark.parametrize("which", ["scenario2", "synthetic"])
+def test_sparse_matches_condensed(solver, which):
+    from pnsmpc.controller import CentralizedMpc
+    from pnsmpc.sparse_mpc import SparseMpc
+
+    net = load_scenario(2) if which == "scenario2" else synthetic_network(6, "grid", seed=1, Tsim=25)
+    mod, pb = _problem(net, "Dss")
+    dense, sparse = CentralizedMpc(pb), SparseMpc(pb, solver)
+    loads = net.load_profile()
+    x = np.zeros(pb.n)
+    n_checked = 0
+    for k in range(min(net.Tsim, 30)):
+        a, b = dense.step(x, loads[k]), sparse.step(x, loads[k])
+        assert a.status == "optimal" and b.status == "optimal"
+        assert np.abs(a.u - b.u).max() <= 1e-6
+        n_checked += 1
+        x = mod.step(x, a.u, loads[k])
+    assert n_checked >= 25
+    assert np.abs(x).max() > 1e-3  # the loop was excited by the load steps
+
+
+def test_sparse_plan_satisfies_dynamics():
+    from pnsmpc.sparse_mpc import SparseMpc
+
+    net = load_scenario(1)
+    mod, pb = _problem(net, "D")
+    load = net.load_profile()[30]
+    X, U = SparseMpc(pb, "qrqp").plan(np.zeros(pb.n), load)
+    for k in range(pb.N):
+        assert np.allclose(X[k + 1], mod.step(X[k], U[k], load), atol=1e-9)
+    assert np.allclose(X[-1], pb.Ex @ load, atol=1e-9)
+
+
+def test_sparse_rejects_unknown_solver():
+    from pnsmpc.mpc_problem import SolverNotSupportedError
+    from pnsmpc.sparse_mpc import SparseMpc
+
+    _, pb = _problem(load_scenario(1), "D")
+    with pytest.raises(SolverNotSupportedError, match="daqp"):
+        SparseMpc(pb, "daqp")
