@@ -30,6 +30,9 @@ class AffineLaw:
     W: tuple[int, ...]
     P: np.ndarray  # (nz + r + ne + |W|, nth + 1): stacked [z; slack; nu; lam_W] maps
     C: np.ndarray  # (ne + |W|, nz) active constraint matrix (for the verification)
+    idx: np.ndarray  # W as an index array
+    Pc: np.ndarray  # rows [z; nu; slack; lam_W] of the law, for the per-step check
+    res_bound: float  # max-norm of the law's KKT residual matrix (stationarity/h, equalities)
 
 
 @dataclass
@@ -66,6 +69,7 @@ class ActiveSetMap:
         self._sl_s = slice(nz, nz + qp.n_rows)
         self._sl_nu = slice(nz + qp.n_rows, nz + qp.n_rows + ne)
         self._lam0 = nz + qp.n_rows + ne
+        self._c0 = nz + ne  # start of [slack; lam_W] in the rows of AffineLaw.Pc
 
     def law(self, W: tuple[int, ...]) -> AffineLaw | None:
         """The affine law of W (None when the active rows are linearly dependent)."""
@@ -108,7 +112,30 @@ class ActiveSetMap:
         Mz = sol[:nz]
         Ms = np.hstack((qp.bth, qp.b0[:, None])) - qp.Ain @ Mz
         P = np.vstack((Mz, Ms, sol[nz:]))
-        return AffineLaw(W=W, P=np.ascontiguousarray(P), C=C)
+        # KKT residual of the law as a matrix, from the original (unfactorized) data: the
+        # residual at any theta is bounded by res_bound * max|theta1|
+        h = max(1.0, np.abs(qp.H).max())
+        Rs = qp.H @ Mz + np.hstack((qp.F, np.zeros((nz, 1)))) + C.T @ sol[nz:]
+        Re = C @ Mz - rhs[nz:]
+        res_bound = max(np.abs(Rs).sum(axis=1).max() / h,
+                        np.abs(Re).sum(axis=1).max(initial=0.0))
+        Pc = np.vstack((Mz, sol[nz:nz + ne], Ms, sol[nz + ne:]))
+        return AffineLaw(W=W, P=np.ascontiguousarray(P), C=np.ascontiguousarray(C), idx=idx,
+                         Pc=np.ascontiguousarray(Pc), res_bound=float(res_bound))
+
+    def check(self, law: AffineLaw, theta1: np.ndarray, tol: float):
+        """Evaluate and verify the law at theta1: (ok, z, worst residual).
+
+        One mat-vec gives z, the slacks of all rows and the multipliers; ok when every
+        slack and inequality multiplier is >= -tol and the KKT residual bound
+        res_bound * max|theta1| (stationarity scaled by max|H|, equalities) is <= tol.
+        """
+        v = law.Pc @ theta1
+        nz = self.qp.nz
+        neg = -v[self._c0:].min(initial=0.0)
+        kkt = law.res_bound * np.abs(theta1).max()
+        worst = max(neg, kkt, 0.0)
+        return worst <= tol, v[:nz], worst
 
     def evaluate(self, law: AffineLaw, theta1: np.ndarray):
         """Return (ok, z, slack, nu, lam_W) of ``law`` at ``theta1 = (theta, 1)``."""
@@ -151,3 +178,4 @@ def check_kkt(qp: CondensedQp, theta: np.ndarray, z: np.ndarray, W, mult: np.nda
         stationarity=np.abs(grad).max(initial=0.0) / scale,
         complementarity=np.abs(lam * slack[idx]).max(initial=0.0) if idx.size else 0.0,
     )
+

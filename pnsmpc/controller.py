@@ -29,12 +29,13 @@ residual), ``polished`` and, for soft re-solves, ``max_slack``.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from pnsmpc.active_set import ActiveSetMap, check_kkt
+from pnsmpc.active_set import ActiveSetMap
 from pnsmpc.condensed import build_condensed
 from pnsmpc.fallback import SoftQp
 from pnsmpc.mpc_problem import MpcError, MpcProblem
@@ -66,6 +67,12 @@ class CentralizedMpc:
         self.problem = problem
         self.qp = build_condensed(problem)
         self.map = ActiveSetMap(self.qp, cache_size=cache_size, tol_primal=tol, tol_dual=tol)
+        pb = problem
+        # equilibrium check in one mat-vec: [Eu; -Eu; Ex; -Ex] @ load <= [u_up; -u_lo; ...]
+        self._Eb = np.vstack((pb.Eu, -pb.Eu, pb.Ex, -pb.Ex))
+        self._eb = np.concatenate((pb.u_upper, -pb.u_lower, pb.x_upper, -pb.x_lower))
+        self._theta1 = np.zeros(pb.n + pb.p + 1)
+        self._theta1[-1] = 1.0
         self.backend = ConicBackend(self.qp, name, solver_options)
         self.solver_name = name
         self.socp = EllipsoidSocp(self.qp) if problem.terminal == "ellipsoid" else None
@@ -86,27 +93,20 @@ class CentralizedMpc:
         self.status_counts.clear()
 
     # ------------------------------------------------------------------ solve paths
-    def _verified(self, theta, z, W, mult, C):
-        chk = check_kkt(self.qp, theta, z, W, mult, C)
-        tv = self.tol_verify
-        return chk.ok(tv, tv, tv), chk.worst()
-
     def _solve_qp(self, theta, theta1):
         """Return (z, path, kkt, solver_status) of the QP without the ellipsoid."""
-        hit = self.map.try_sets(self.map.recent()[:self.max_map_tries], theta1)
-        if hit is not None:
-            law, z, _, nu, lam = hit
-            ok, worst = self._verified(theta, z, law.W, np.concatenate((nu, lam)), law.C)
+        tv = self.tol_verify
+        for W in self.map.recent()[:self.max_map_tries]:
+            ok, z, worst = self.map.check(self.map.law(W), theta1, tv)
             if ok:
                 return z, "active_set_map", worst, "map"
         success, status, zs, lam_x, lam_a = self.backend.solve(theta)
         if not success:
             return None, None, np.inf, status
         for W in (active_rows(self.qp, zs, lam_x, lam_a, theta), tight_rows(self.qp, zs, theta)):
-            hit = self.map.try_sets([W], theta1)
-            if hit is not None:
-                law, z, _, nu, lam = hit
-                ok, worst = self._verified(theta, z, law.W, np.concatenate((nu, lam)), law.C)
+            law = self.map.law(W)
+            if law is not None:
+                ok, z, worst = self.map.check(law, theta1, tv)
                 if ok:
                     return z, "qp", worst, status
         # unpolished: accept the solver's point only if it is feasible to tight tolerance
@@ -133,29 +133,28 @@ class CentralizedMpc:
         uO = np.clip(self.problem.Eu @ load, self.problem.u_lower, self.problem.u_upper)
         return np.tile(uO, self.problem.N), "fallback_clipped", "clipped_equilibrium", extras
 
-    def _check_inputs(self, x, load):
-        x = np.asarray(x, dtype=float).reshape(-1)
-        load = np.asarray(load, dtype=float).reshape(-1)
+    def _theta(self, x, load):
+        """theta1 = (x, load, 1) in a reused buffer; shapes and finiteness checked."""
         pb = self.problem
-        if x.shape != (pb.n,):
-            raise MpcError(f"x has shape {x.shape} but should be ({pb.n},)")
-        if load.shape != (pb.p,):
-            raise MpcError(f"load has shape {load.shape} but should be ({pb.p},)")
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(load))):
+        th1 = self._theta1
+        if np.shape(x) != (pb.n,):
+            raise MpcError(f"x has shape {np.shape(x)} but should be ({pb.n},)")
+        if np.shape(load) != (pb.p,):
+            raise MpcError(f"load has shape {np.shape(load)} but should be ({pb.p},)")
+        th1[:pb.n] = x
+        th1[pb.n:-1] = load
+        if not math.isfinite(th1.sum()):
             raise MpcError("x and load should be finite")
-        return x, load
+        return th1[:-1].copy(), th1.copy()
 
     # ------------------------------------------------------------------ public API
     def step(self, x, load) -> ControlStep:
         t0 = time.perf_counter()
-        x, load = self._check_inputs(x, load)
         pb = self.problem
-        theta = np.concatenate((x, load))
-        theta1 = np.append(theta, 1.0)
+        theta, theta1 = self._theta(x, load)
+        load = theta[pb.n:]
         extras: dict = {}
-        xO, uO = pb.Ex @ load, pb.Eu @ load
-        if np.any(uO < pb.u_lower) or np.any(uO > pb.u_upper) or np.any(xO < pb.x_lower) \
-                or np.any(xO > pb.x_upper):
+        if not (self._Eb @ load <= self._eb).all():
             z, status, path, extras = self._fallback(theta, load, "infeasible_load",
                                                      "equilibrium (xO, uO) outside the bounds")
         else:
