@@ -9,8 +9,10 @@ Per call ``step(x, load)`` with theta = (x, load):
    by solving that set's KKT system exactly (the new law is cached for later steps).
 3. terminal "ellipsoid": when x(N) of the QP optimum leaves X_f, the SOCP (Clarabel)
    is solved and polished (path ``socp``).
-4. every answer is re-verified (primal violation, equality residual, multiplier signs,
-   stationarity) before it is returned.
+4. every answer is verified before it is returned: slacks of all rows and multiplier
+   signs at this theta, and the KKT residual (stationarity, equalities) through the
+   law's residual matrix computed from the original data when the law is built
+   (residual <= res_bound * max|theta1| <= 1e-8); ``extras["kkt"]`` is the worst one.
 
 Statuses of :class:`ControlStep` (u is always within the input bounds):
 
