@@ -1,0 +1,209 @@
+"""The convex (E = S^-1, Y = K E) form of the design, built and solved with cvxpy.
+
+In scaled coordinates (see :mod:`lmi.scaling`) the problem is::
+
+    maximize    log det E
+    subject to  [ E          (A E + B Y)'  (Cq E)'  (Cr Y)' ]
+                [ A E + B Y   E            0        0       ]  >= 0
+                [ Cq E        0            I        0       ]
+                [ Cr Y        0            0        I       ]
+                h_i' E h_i <= 1 - backoff                 (state rows, bound 1)
+                [ X  G Y ; (G Y)'  E ] >= 0,  X_jj <= 1 - backoff   (input rows)
+
+with Cq'Cq = Q + backoff * I and Cr'Cr = R. The first LMI is the Schur complement of
+(A+BK)'S(A+BK) - S <= -Q - K'RK multiplied by E on both sides; the input LMI says
+(G K E K' G')_jj <= 1, i.e. |g_j' K x| <= 1 on {x' S x <= 1}.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+
+from ._validate import Problem
+from .structure import block_masks, general_map, symmetric_map
+
+DEFAULT_CLARABEL = {
+    # Chordal decomposition splits the big LMI into cliques whose recombination
+    # loses accuracy on this kind of problem; the full cone is small enough.
+    "chordal_decomposition_enable": False,
+    "max_iter": 300,
+    "tol_gap_abs": 1e-10,
+    "tol_gap_rel": 1e-10,
+    "tol_feas": 1e-10,
+    "tol_ktratio": 1e-8,
+}
+
+
+@dataclass
+class RawSolution:
+    """Solver output mapped back to original coordinates (not yet certified)."""
+
+    E: np.ndarray | None
+    K: np.ndarray | None
+    status: str
+    compile_time: float
+    solve_time: float
+    iterations: int | None
+
+
+def _factor(M: np.ndarray) -> np.ndarray:
+    """C with C'C = M for symmetric PSD M, dropping numerically null directions."""
+    lam, V = np.linalg.eigh(0.5 * (M + M.T))
+    keep = lam > 1e-13 * max(lam.max(initial=0.0), 1e-300)
+    return np.sqrt(lam[keep])[:, None] * V[:, keep].T
+
+
+def solve_scaled(
+    prob: Problem,
+    t: np.ndarray,
+    w: np.ndarray,
+    backoff: float = 0.0,
+    solver_options: dict | None = None,
+) -> RawSolution:
+    """Build and solve the design in coordinates x = diag(t) z, u = diag(w) v.
+
+    Parameters
+    ----------
+    prob : Problem
+        Validated problem (original coordinates).
+    t, w : ndarray
+        State and input scales.
+    backoff : float
+        Tightening of the Lyapunov inequality (Q + backoff I in scaled coordinates) and
+        of the constraints (bound 1 - backoff), used to repair a failed certificate.
+    solver_options : dict, optional
+        Clarabel settings overriding :data:`DEFAULT_CLARABEL`.
+
+    Returns
+    -------
+    RawSolution
+    """
+    tic = time.perf_counter()
+    A, B, n, m = prob.A, prob.B, *prob.B.shape
+    Az = A * (t[None, :] / t[:, None])
+    Bz = B * (w[None, :] / t[:, None])
+    Hz = prob.H * t[None, :]
+    Gz = prob.G * w[None, :]
+    mask_e, mask_y = block_masks(prob.state_sizes, prob.input_sizes)
+    PE, PY = symmetric_map(mask_e), general_map(mask_y)
+    e = cp.Variable(PE.shape[1])
+    y = cp.Variable(PY.shape[1])
+    E = cp.reshape(PE @ e, (n, n), order="F")
+    Y = cp.reshape(PY @ y, (m, n), order="F")
+    blocks = _blocks(prob)
+    Qz = prob.Q * np.outer(t, t) + backoff * np.eye(n)
+    Rz = prob.R * np.outer(w, w)
+    # V >= E Q E and U >= Y' R Y, block by block when Q (resp. R) is conformal with
+    # the partition (then E Q E, Y' R Y are block-diagonal): small cones instead of
+    # one of size 2n, which is what makes the block design fast in Clarabel.
+    q_blocks = blocks if _conformal(Qz, blocks, 0, 0) else [(slice(0, n), slice(0, m))]
+    r_blocks = blocks if _conformal(Rz, blocks, 1, 1) else [(slice(0, n), slice(0, m))]
+    cons = []
+    V = _psd_bound(cons, n, [(s, Cq @ E[s, s]) for s, _ in q_blocks
+                             for Cq in [_factor(Qz[s, s])]])
+    U = _psd_bound(cons, n, [(s, Cr @ Y[i, s]) for s, i in r_blocks
+                             for Cr in [_chol_t(Rz[i, i])]])
+    AEBY = Az @ E + Bz @ Y
+    main = cp.bmat([[E - V - U, AEBY.T], [AEBY, E]])
+    cons.append(0.5 * (main + main.T) >> 0)
+    if Hz.shape[0]:
+        cons.append(cp.sum(cp.multiply(Hz @ E, Hz), axis=1) <= 1.0 - backoff)
+    for s, i, rows in _input_groups(Gz, blocks, n, m):
+        GY = Gz[np.ix_(rows, np.arange(m)[i])] @ Y[i, s]
+        X = cp.Variable((rows.size, rows.size), symmetric=True)
+        Ui = cp.bmat([[X, GY], [GY.T, E[s, s]]])
+        cons += [0.5 * (Ui + Ui.T) >> 0, cp.diag(X) <= 1.0 - backoff]
+    objective = sum(cp.log_det(E[s, s]) for s, _ in blocks)
+    problem = cp.Problem(cp.Maximize(objective), cons)
+    opts = dict(DEFAULT_CLARABEL)
+    opts.update(solver_options or {})
+    build = time.perf_counter() - tic
+    try:
+        problem.solve(solver=cp.CLARABEL, **opts)
+        status = str(problem.status)
+    except cp.error.SolverError:
+        status = "solver_error"
+    stats = problem.solver_stats
+    compile_time = build + float(problem.compilation_time or 0.0)
+    solve_time = float(stats.solve_time) if stats and stats.solve_time else 0.0
+    iters = stats.num_iters if stats else None
+    if e.value is None or y.value is None:
+        return RawSolution(None, None, status, compile_time, solve_time, iters)
+    Ez = (PE @ e.value).reshape((n, n), order="F")
+    Yz = (PY @ y.value).reshape((m, n), order="F")
+    E_orig = Ez * np.outer(t, t)
+    Kz = _block_solve(Yz, Ez, prob)
+    K_orig = Kz * (w[:, None] / t[None, :])
+    return RawSolution(E_orig, K_orig, status, compile_time, solve_time, iters)
+
+
+def _block_solve(Yz: np.ndarray, Ez: np.ndarray, prob: Problem) -> np.ndarray:
+    """K = Y E^-1 computed block by block, so that block structure is exact."""
+    K = np.zeros_like(Yz)
+    s0 = np.concatenate([[0], np.cumsum(prob.state_sizes)])
+    i0 = np.concatenate([[0], np.cumsum(prob.input_sizes)])
+    for k in range(prob.state_sizes.size):
+        sl, il = slice(s0[k], s0[k + 1]), slice(i0[k], i0[k + 1])
+        if il.stop > il.start:
+            K[il, sl] = np.linalg.solve(Ez[sl, sl].T, Yz[il, sl].T).T
+    return K
+
+
+def _chol_t(M: np.ndarray) -> np.ndarray:
+    return np.linalg.cholesky(0.5 * (M + M.T)).T
+
+
+def _blocks(prob: Problem) -> list[tuple[slice, slice]]:
+    s0 = np.concatenate([[0], np.cumsum(prob.state_sizes)])
+    i0 = np.concatenate([[0], np.cumsum(prob.input_sizes)])
+    return [(slice(s0[k], s0[k + 1]), slice(i0[k], i0[k + 1]))
+            for k in range(prob.state_sizes.size)]
+
+
+def _conformal(M: np.ndarray, blocks, a: int, b: int) -> bool:
+    """Whether M is block-diagonal for the slices number a (rows) and b (cols)."""
+    mask = np.zeros(M.shape, dtype=bool)
+    for blk in blocks:
+        mask[blk[a], blk[b]] = True
+    return not np.any(M[~mask])
+
+
+def _psd_bound(cons: list, n: int, parts) -> cp.Expression:
+    """Block-diagonal Z with Z_s >= F_s' F_s for each (slice s, F_s); returns Z."""
+    rows = []
+    for s, F in parts:
+        k = s.stop - s.start
+        Z = cp.Variable((k, k), symmetric=True)
+        blk = cp.bmat([[Z, F.T], [F, np.eye(F.shape[0])]])
+        cons.append(0.5 * (blk + blk.T) >> 0)
+        rows.append((s, Z))
+    if len(rows) == 1 and rows[0][0].stop - rows[0][0].start == n:
+        return rows[0][1]
+    grid = [[Z if s is t else np.zeros((s.stop - s.start, t.stop - t.start))
+             for t, _ in rows] for s, Z in rows]
+    return cp.bmat(grid)
+
+
+def _input_groups(G: np.ndarray, blocks, n: int, m: int):
+    """Yield (state slice, input slice, row indices) of the input-constraint cones.
+
+    Rows whose inputs all lie in one block go to that block's small cone when the
+    gain is block-diagonal; otherwise all rows share one cone over the full state.
+    """
+    if G.shape[0] == 0:
+        return
+    owner = np.full(G.shape[0], -1)
+    for k, (_, i) in enumerate(blocks):
+        inside = np.all(G[:, np.r_[0:i.start, i.stop:m]] == 0, axis=1)
+        owner[(owner == -1) & inside & np.any(G[:, i] != 0, axis=1)] = k
+    if len(blocks) > 1 and np.all(owner >= 0):
+        for k, (s, i) in enumerate(blocks):
+            rows = np.flatnonzero(owner == k)
+            if rows.size:
+                yield s, i, rows
+    else:
+        yield slice(0, n), slice(0, m), np.arange(G.shape[0])
