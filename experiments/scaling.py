@@ -1,0 +1,345 @@
+"""Scaling study: how per-step centralized MPC time, LMI design time and memory grow with M.
+
+For each size M (default 5, 10, 20, 50, 100 areas; 4 M states), each topology of
+:func:`pnsmpc.synthetic.synthetic_network` (``ring_chords`` and ``grid``) and each
+*case* (a formulation + QP plugin, or the block-diagonal LMI design), one **child
+process** builds the controller on the ``Dss`` model (whose A has the tie-line
+sparsity; ``--schemes D`` adds the dense-A ``D`` model) and runs the closed loop on the
+exact plant with MPCzero (terminal x(N) = xO, horizon 15). The child reports build
+time, per-step times (median, p95, max), statuses and its own peak resident set size
+(``resource.getrusage``), so memory is per case and not polluted by other cases.
+
+Time-boxing: a child is killed after ``--budget`` seconds (build + loop); the loop
+itself stops early after ``budget/2`` seconds (recorded as ``steps`` < ``Tsim``).
+A killed case is recorded as ``"skipped: too slow (>X s)"``, and that case is then
+skipped for the larger sizes of the same topology/scheme (``"skipped: too slow at
+M=..."``) instead of hanging.
+
+Cases (``--cases``): ``condensed:<solver>`` is :class:`pnsmpc.controller.CentralizedMpc`
+(condensed dense QP; active-set map + hot-started plugin); ``sparse:<solver>`` is
+:class:`pnsmpc.sparse_mpc.SparseMpc` (multiple shooting); ``lmi:block`` is
+:func:`lmi.design_terminal` with ``structure="block"`` (one 4x4 block per area).
+
+``python -m experiments.scaling [--sizes 5 10 ...] [--out DIR] [--budget S] [--quick]``
+writes ``scaling.json`` and ``scaling.png`` (log-log, fitted exponents) into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import resource
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_SIZES = (5, 10, 20, 50, 100)
+DEFAULT_TOPOLOGIES = ("ring_chords", "grid")
+DEFAULT_CASES = ("condensed:qpoases", "condensed:daqp", "sparse:hpipm", "sparse:osqp", "sparse:qrqp",
+                 "lmi:block")
+DEFAULT_BUDGET = 120.0
+SCALING_TSIM = 40
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
+
+
+def step_stats(times: Sequence[float]) -> dict:
+    """Median, p95 and max of per-step times, in seconds."""
+    t = np.asarray(times, dtype=float)
+    if t.size == 0:
+        return {"n": 0, "median": None, "p95": None, "max": None}
+    return {"n": int(t.size), "median": float(np.median(t)), "p95": float(np.percentile(t, 95)),
+            "max": float(t.max())}
+
+
+# ----------------------------------------------------------------------------- child side
+def _silence_native_stdout():
+    """Redirect fd 1 (qpOASES banners, solver prints) to /dev/null; return a writer to the real stdout."""
+    real = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    os.close(devnull)
+    return os.fdopen(real, "w")
+
+
+def run_case(spec: dict) -> dict:
+    """Run one case in this process (the child). ``spec`` keys: M, topology, scheme, case, seed, Tsim, budget."""
+    from pnsmpc import continuous_model, discretize
+    from pnsmpc.synthetic import synthetic_network
+
+    rss0 = _peak_rss_mb()
+    M, case = int(spec["M"]), spec["case"]
+    net = synthetic_network(M, spec["topology"], seed=int(spec.get("seed", 0)), Tsim=int(spec["Tsim"]))
+    t = time.perf_counter()
+    model = discretize(continuous_model(net), spec["scheme"], net.Ts)
+    out: dict = {"n_states": net.n_states, "n_ties": len(net.ties), "discretize_time": time.perf_counter() - t,
+                 "nnz_A": int(np.count_nonzero(model.A))}
+    kind, _, solver = case.partition(":")
+    if kind == "lmi":
+        out.update(_run_lmi(net, model))
+    else:
+        out.update(_run_mpc(net, model, kind, solver, float(spec["budget"])))
+    out["peak_rss_mb"] = _peak_rss_mb()
+    out["rss_after_imports_mb"] = rss0
+    return out
+
+
+def _run_mpc(net, model, kind: str, solver: str, budget: float) -> dict:
+    from pnsmpc.mpc_problem import MpcProblem
+    from pnsmpc.plant import make_plant
+    from pnsmpc.model import continuous_model
+
+    pb = MpcProblem.for_power_network(model.A, model.B, model.L, theta_max=net.theta_max, u_max=net.u_max,
+                                      N=net.mpc.N, q_diag=net.mpc.Q, r=net.mpc.R, terminal="zero")
+    t = time.perf_counter()
+    if kind == "condensed":
+        from pnsmpc.controller import CentralizedMpc
+        ctrl = CentralizedMpc(pb, solver)
+        size = {"nz": int(ctrl.qp.nz), "n_rows": int(ctrl.qp.Ag.shape[0])}
+    elif kind == "sparse":
+        from pnsmpc.sparse_mpc import SparseMpc
+        ctrl = SparseMpc(pb, solver)
+        size = {"nz": int(ctrl.nw), "nnz_H": ctrl.nnz_H, "nnz_Aeq": ctrl.nnz_A}
+    else:
+        raise ValueError(f"unknown case kind {kind!r}")
+    build = time.perf_counter() - t
+    plant = make_plant(continuous_model(net), "exact", net.Ts)
+    loads = net.load_profile()
+    x = np.zeros(net.n_states)
+    times, statuses = [], {}
+    loop_budget = max(1.0, budget / 2 - build)
+    t_loop = time.perf_counter()
+    for k in range(net.Tsim):
+        t = time.perf_counter()
+        st = ctrl.step(x, loads[k])
+        times.append(time.perf_counter() - t)
+        statuses[st.status] = statuses.get(st.status, 0) + 1
+        x = plant.step(x, st.u, loads[k])
+        if time.perf_counter() - t_loop > loop_budget and k + 1 < net.Tsim:
+            break
+    res = {"build_time": build, "step": step_stats(times), "steps": len(times), "Tsim": net.Tsim,
+           "statuses": statuses, **size}
+    if len(times) < net.Tsim:
+        res["note"] = f"loop stopped after {len(times)} of {net.Tsim} steps (budget)"
+    if hasattr(ctrl, "path_counts"):
+        res["paths"] = {k: v for k, v in ctrl.path_counts.items() if v}
+    return res
+
+
+def _run_lmi(net, model) -> dict:
+    from lmi import LmiError, design_terminal
+
+    M = net.n_areas
+    state_bound = np.full(net.n_states, np.inf)
+    state_bound[net.theta_indices()] = net.theta_max
+    input_bound = net.u_max - np.abs(net.load_profile()).max(axis=0)
+    t = time.perf_counter()
+    try:
+        d = design_terminal(model.A, model.B, net.Q_matrix(), net.R_matrix(), state_bound=state_bound,
+                            input_bound=input_bound, structure="block", partition=([4] * M, [1] * M))
+    except LmiError as exc:
+        return {"status": f"failed: {type(exc).__name__}: {exc}"[:400], "wall_time": time.perf_counter() - t}
+    return {"status": str(d.status), "wall_time": time.perf_counter() - t, "compile_time": float(d.compile_time),
+            "solve_time": float(d.solve_time), "logdet_S": float(d.extras.get("logdet_S", float("nan")))}
+
+
+# ----------------------------------------------------------------------------- parent side
+def run_in_child(spec: dict, timeout: float) -> dict:
+    """Run :func:`run_case` in a fresh interpreter; kill it after ``timeout`` seconds."""
+    cmd = [sys.executable, "-m", "experiments.scaling", "--child", json.dumps(spec)]
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    t = time.perf_counter()
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env, cwd=root)
+    except subprocess.TimeoutExpired:
+        return {"skipped": f"skipped: too slow (>{timeout:g} s)", "wall_time": time.perf_counter() - t}
+    wall = time.perf_counter() - t
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    if proc.returncode != 0 or not lines:
+        tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
+        return {"error": f"exit {proc.returncode}: " + " | ".join(tail)[:500], "wall_time": wall}
+    res = json.loads(lines[-1])
+    res["child_wall_time"] = wall
+    return res
+
+
+def fit_exponent(Ms: Sequence[float], values: Sequence[float]) -> float | None:
+    """Slope of log(value) against log(M) (least squares), None with fewer than 2 points."""
+    pts = [(m, v) for m, v in zip(Ms, values) if v is not None and v > 0]
+    if len(pts) < 2:
+        return None
+    x, y = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def case_metric(rec: dict) -> float | None:
+    """The per-M figure plotted for a record: median step time (MPC) or wall time (LMI)."""
+    if "step" in rec:
+        return rec["step"]["median"]
+    if "wall_time" in rec and not str(rec.get("status", "")).startswith("failed") and "skipped" not in rec \
+            and "error" not in rec:
+        return rec["wall_time"]
+    return None
+
+
+def run_scaling(sizes: Sequence[int] = DEFAULT_SIZES, topologies: Sequence[str] = DEFAULT_TOPOLOGIES,
+                schemes: Sequence[str] = ("Dss",), cases: Sequence[str] = DEFAULT_CASES,
+                budget: float = DEFAULT_BUDGET, Tsim: int = SCALING_TSIM, seed: int = 0,
+                progress=None) -> dict:
+    """Run the study (one child process per case) and return its JSON-ready dict."""
+    records = []
+    too_slow: dict[tuple, int] = {}
+    for topology in topologies:
+        for scheme in schemes:
+            for M in sorted(sizes):
+                for case in cases:
+                    key = (topology, scheme, case)
+                    rec = {"M": M, "n_states": 4 * M, "topology": topology, "scheme": scheme, "case": case}
+                    if case.startswith("lmi") and scheme != schemes[0]:
+                        continue  # the design does not depend on the MPC model's sparsity much; once
+                    if key in too_slow:
+                        rec["skipped"] = f"skipped: too slow at M={too_slow[key]} (>{budget:g} s)"
+                    else:
+                        spec = {"M": M, "topology": topology, "scheme": scheme, "case": case, "seed": seed,
+                                "Tsim": Tsim, "budget": budget}
+                        rec.update(run_in_child(spec, timeout=budget))
+                        if "skipped" in rec:
+                            too_slow[key] = M
+                    records.append(rec)
+                    if progress:
+                        progress(rec)
+    exponents = {}
+    for topology in topologies:
+        for scheme in schemes:
+            for case in cases:
+                sel = [r for r in records if r["topology"] == topology and r["scheme"] == scheme
+                       and r["case"] == case]
+                if sel:
+                    exponents[f"{topology}/{scheme}/{case}"] = fit_exponent(
+                        [r["M"] for r in sel], [case_metric(r) for r in sel])
+    return {"sizes": list(sizes), "topologies": list(topologies), "schemes": list(schemes), "cases": list(cases),
+            "budget_s": budget, "Tsim": Tsim, "seed": seed, "records": records, "exponents": exponents}
+
+
+def best_at(study: dict, M: int, kind: str = "") -> dict | None:
+    """Fastest MPC record (by median step time) at size M (optionally of kind 'condensed'/'sparse')."""
+    sel = [r for r in study["records"] if r["M"] == M and "step" in r and r["step"]["median"] is not None
+           and r["case"].startswith(kind) and not r["case"].startswith("lmi")]
+    return min(sel, key=lambda r: r["step"]["median"]) if sel else None
+
+
+def plot_scaling(study: dict, path: Path) -> Path:
+    """Log-log plot of median step time (MPC cases) and design time (LMI) against M."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
+    for ax, lmi in zip(axes, (False, True)):
+        for label, exp in study["exponents"].items():
+            topology, scheme, case = label.split("/")
+            if case.startswith("lmi") != lmi:
+                continue
+            sel = [r for r in study["records"] if r["topology"] == topology and r["scheme"] == scheme
+                   and r["case"] == case]
+            pts = [(r["M"], case_metric(r)) for r in sel if case_metric(r)]
+            if not pts:
+                continue
+            xs, ys = zip(*pts)
+            style = "-" if topology == "ring_chords" else "--"
+            tag = f"{case} {topology}" + (f" {scheme}" if len(study["schemes"]) > 1 else "")
+            tag += f" (slope {exp:.2f})" if exp is not None else ""
+            ax.loglog(xs, ys, style, marker="o", label=tag)
+        ax.set_xlabel("areas M (states 4M)")
+        ax.set_ylabel("LMI design wall time [s]" if lmi else "median per-step MPC time [s]")
+        ax.set_title("block-diagonal LMI design" if lmi else "centralized MPCzero, N = 15")
+        ax.grid(True, which="both", alpha=0.3)
+        if ax.lines:
+            ax.legend(fontsize=7)
+    if not axes[0].lines or True:
+        axes[0].axhline(0.1, color="k", lw=0.8, ls=":")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def markdown_scaling(study: dict) -> str:
+    """Markdown table of the study (times in ms for MPC, s for LMI)."""
+    lines = ["| topology | M | states | case | build [s] | median [ms] | p95 [ms] | max [ms] | steps | "
+             "peak RSS [MB] | note |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in study["records"]:
+        note = r.get("skipped") or r.get("error") or r.get("note") or ""
+        if "step" in r:
+            s = r["step"]
+            cells = [f"{r['build_time']:.2f}", *(f"{1e3 * s[k]:.3f}" if s[k] is not None else "-"
+                                                 for k in ("median", "p95", "max")), str(r["steps"])]
+            bad = {k: v for k, v in r.get("statuses", {}).items() if k != "optimal"}
+            if bad:
+                note = (note + f" non-optimal: {bad}").strip()
+        elif "wall_time" in r and "skipped" not in r and "error" not in r:
+            cells = [f"{r.get('compile_time', float('nan')):.2f} compile", f"{r.get('solve_time', float('nan')):.2f} s solve",
+                     "-", f"{r['wall_time']:.2f} s total", "-"]
+            note = (note + " " + str(r.get("status", ""))).strip()
+        else:
+            cells = ["-"] * 5
+        rss = f"{r['peak_rss_mb']:.0f}" if "peak_rss_mb" in r else "-"
+        lines.append(f"| {r['topology']} | {r['M']} | {r['n_states']} | {r['case']} "
+                     f"{'(' + r['scheme'] + ')' if len(study['schemes']) > 1 else ''}| " + " | ".join(cells)
+                     + f" | {rss} | {note} |")
+    lines.append("")
+    lines.append("Fitted growth exponents (slope of log time vs log M): " + ", ".join(
+        f"{k}: {v:.2f}" for k, v in study["exponents"].items() if v is not None))
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.scaling", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=list(DEFAULT_SIZES))
+    ap.add_argument("--topologies", nargs="+", default=list(DEFAULT_TOPOLOGIES), choices=DEFAULT_TOPOLOGIES)
+    ap.add_argument("--schemes", nargs="+", default=["Dss"], choices=("D", "Dss"))
+    ap.add_argument("--cases", nargs="+", default=list(DEFAULT_CASES))
+    ap.add_argument("--budget", type=float, default=DEFAULT_BUDGET, help="seconds per case (child killed after)")
+    ap.add_argument("--Tsim", type=int, default=SCALING_TSIM)
+    ap.add_argument("--out", type=Path, default=Path("results/bench"))
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child:
+        writer = _silence_native_stdout()
+        res = run_case(json.loads(args.child))
+        writer.write(json.dumps(res) + "\n")
+        writer.flush()
+        return 0
+    if any(M < 2 for M in args.sizes):
+        ap.error("--sizes: expected integers >= 2")
+    args.out.mkdir(parents=True, exist_ok=True)
+    study = run_scaling(args.sizes, args.topologies, args.schemes, args.cases, args.budget, args.Tsim,
+                        progress=lambda r: print(_progress_line(r), flush=True))
+    (args.out / "scaling.json").write_text(json.dumps(study, indent=1))
+    plot_scaling(study, args.out / "scaling.png")
+    print(markdown_scaling(study))
+    return 0
+
+
+def _progress_line(r: dict) -> str:
+    head = f"{r['topology']:11s} {r['scheme']:3s} M={r['M']:<4d} {r['case']:18s}"
+    if "step" in r and r["step"]["median"] is not None:
+        return head + f" build {r['build_time']:.2f}s median {1e3 * r['step']['median']:.3f} ms " \
+                      f"max {1e3 * r['step']['max']:.3f} ms rss {r['peak_rss_mb']:.0f} MB"
+    if "wall_time" in r and "skipped" not in r and "error" not in r:
+        return head + f" {r.get('status')} {r['wall_time']:.2f}s rss {r.get('peak_rss_mb', 0):.0f} MB"
+    return head + " " + (r.get("skipped") or r.get("error") or "?")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,80 @@
+"""The benchmark harness keeps working: ``python -m experiments.bench --quick``.
+
+Checks that the outputs exist and are well formed; timings are never asserted.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    proc = subprocess.run([sys.executable, "-m", "experiments.bench", "--quick", "--out", str(out)], cwd=tmp_path_factory.getbasetemp(),
+                          env=env, capture_output=True, text=True, timeout=170)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return out, proc.stdout
+
+
+def _num(v) -> bool:
+    return isinstance(v, (int, float)) and v == v and v >= 0
+
+
+def test_outputs_exist(quick_run):
+    out, stdout = quick_run
+    for name in ("bench.json", "bench.md", "mpc_times.png", "scaling.png"):
+        assert (out / name).is_file(), name
+    for name in ("mpc_times.png", "scaling.png"):
+        assert (out / name).read_bytes()[:8] == PNG
+    assert "| scenario | disc | MPC |" in stdout
+    assert "| scenario | disc | MPC |" in (out / "bench.md").read_text()
+
+
+def test_json_well_formed(quick_run):
+    out, _ = quick_run
+    rep = json.loads((out / "bench.json").read_text())
+    for key in ("command", "quick", "machine", "mpc", "lmi", "sweep", "scaling", "targets", "wall_time_s"):
+        assert key in rep, key
+    assert rep["quick"] is True
+    for key in ("platform", "cpu_model", "python", "casadi", "numpy"):
+        assert rep["machine"][key], key
+    assert rep["mpc"], "no MPC records"
+    for rec in rep["mpc"]:
+        assert {"scenario", "discretization", "mpc"} <= set(rec)
+        assert "error" not in rec, rec.get("error")
+        for name in ("controller", "cvxpy_clarabel", "opti_qpoases"):
+            assert all(_num(rec[name][k]) for k in ("median_us", "p95_us", "max_us")), name
+        assert _num(rec["ratios"]["cvxpy_clarabel/controller"])
+        assert _num(rec["ratios"]["opti_qpoases/controller"])
+    assert rep["lmi"]
+    for rec in rep["lmi"]:
+        assert {"scenario", "structure", "status", "wall_time"} <= set(rec)
+        if not rec["status"].startswith("failed"):
+            assert _num(rec["compile_time"]) and _num(rec["solve_time"])
+    assert "skipped" in rep["sweep"] or "wall_time_s" in rep["sweep"]
+
+
+def test_scaling_section(quick_run):
+    out, _ = quick_run
+    study = json.loads((out / "bench.json").read_text())["scaling"]
+    assert study["records"]
+    for rec in study["records"]:
+        assert {"M", "n_states", "topology", "case"} <= set(rec)
+        if "step" in rec:
+            assert rec["steps"] >= 1 and _num(rec["step"]["median"]) and _num(rec["peak_rss_mb"])
+        else:
+            assert "wall_time" in rec or "skipped" in rec or "error" in rec
+    assert any("step" in r for r in study["records"])
+    assert isinstance(study["exponents"], dict)
