@@ -23,20 +23,26 @@ CSV_FIELDS = ("scenario", "discretization", "mpc", "status", "eta", "phi", "pape
               "eta_diff", "phi_diff", "steps", "steps_optimal", "design_time", "controller_build_time",
               "simulation_time", "step_time_mean", "step_time_median", "step_time_max", "wall_time", "reason")
 
-#: The statement printed next to the Phi table (evidence measured by tests/test_tables.py).
+#: The statement printed next to the Phi table; its figures are checked by tests/test_tables.py
+#: against the reference runs (this module never reads them).
 PHI_NOTE = (
-    "eta (all 18) and Phi of MPCzero agree with the benchmark's reference runs to within 2e-6 "
-    "(checked by `tests/test_tables.py`). Phi of MPCfull and MPCdiag is compared with the paper "
-    "to 2e-4 only: the benchmark's own MPCfull/MPCdiag runs are not exact solves of their MPC "
-    "problem (their inputs carry a nearly constant offset of about 6.5e-5 from the exact optimum "
-    "with the stored S, and u differs from the load by up to 3e-5 at the last step), which moves "
-    "their Phi in the fourth significant digit while leaving eta unchanged to five digits. Our "
-    "full/diag steps are verified optima (KKT-checked), so our Phi is that of the exact optimum: "
-    "it is lower than the reference runs' Phi by {phi_gap} and closer to the MPCzero value, "
-    "while our eta matches theirs to within {eta_gap}."
+    "The benchmark's own MPCfull/MPCdiag runs are not exact solves of their MPC problem: their inputs "
+    "carry a nearly constant offset of about 6.5e-5 from the exact optimum with the stored S (and u "
+    "differs from the load by up to 3e-5 at the last step), which moves their Phi in the fourth "
+    "significant digit. Our full/diag steps are verified optima (KKT-checked) and our designed S "
+    "matches the reference S (to 1e-4 relative), so our Phi is that of the exact optimum: it is lower than the reference "
+    "runs' Phi in all 12 full/diag experiments, by {phi_gap}, hence Phi for full/diag is compared with "
+    "the paper to 2e-4 only. The same inexactness moves the reference's eta by up to {eta_gap} "
+    "(scenario 3; the paper's four printed digits are unaffected); running our controller with the "
+    "reference's own S gives our values, so the gaps are the reference solves', not our design's. "
+    "eta and Phi of MPCzero, an exact optimum in the reference too, agree with it to within 2e-6."
 )
-PHI_GAP = "1e-5 to 7e-5 (same sign in all 12 full/diag experiments)"
-ETA_GAP = "1e-6"
+#: Range of (reference Phi - our Phi) over the 12 full/diag experiments, and its text.
+PHI_GAP_RANGE = (5e-6, 1.5e-4)
+PHI_GAP = "5e-6 to 1.5e-4"
+#: Largest |our eta - reference eta| over the full/diag experiments, and its text.
+ETA_GAP_MAX = 2e-5
+ETA_GAP = "2e-5"
 
 
 def _fmt(value: float | None, spec: str = ".6f") -> str:
@@ -47,9 +53,15 @@ def _diff(value: float | None, ref: float | None) -> str:
     return "n/a" if value is None or ref is None else f"{value - ref:+.1e}"
 
 
-def json_text(records: Sequence[dict[str, Any]]) -> str:
-    """The text of ``results.json``: ``{"experiments": [...]}``, floats round-tripping exactly."""
-    return json.dumps({"experiments": list(records)}, indent=1, allow_nan=False) + "\n"
+def json_text(records: Sequence[dict[str, Any]], timings: dict[str, Any] | None = None) -> str:
+    """The text of ``results.json``: ``{"experiments": [...], "timings": {...}}``, floats exact.
+
+    ``timings`` (the whole sweep's wall time, worker count) is omitted when None.
+    """
+    doc: dict[str, Any] = {"experiments": list(records)}
+    if timings is not None:
+        doc["timings"] = timings
+    return json.dumps(doc, indent=1, allow_nan=False) + "\n"
 
 
 def csv_text(records: Sequence[dict[str, Any]]) -> str:
@@ -127,8 +139,11 @@ def _failures(records: Sequence[dict[str, Any]]) -> list[str]:
 
 def console_text(records: Sequence[dict[str, Any]]) -> str:
     """The two tables (and any non-ok experiment) as plain text for the terminal."""
-    parts = ["eta (paper Table 'simulationsEta'; diff = ours - paper)", index_table(records, "eta", markdown=False),
-             "", "Phi (paper Table 'simulationsPhi'; diff = ours - paper)", index_table(records, "phi", markdown=False)]
+    paper = any(r.get("paper") for r in records)
+    eta_title = "eta (paper Table 'simulationsEta'; diff = ours - paper)" if paper else "eta"
+    phi_title = "Phi (paper Table 'simulationsPhi'; diff = ours - paper)" if paper else "Phi"
+    parts = [eta_title, index_table(records, "eta", markdown=False),
+             "", phi_title, index_table(records, "phi", markdown=False)]
     bad = _failures(records)
     if bad:
         parts += ["", "Experiments not ok:"] + bad
@@ -142,8 +157,10 @@ def markdown_text(records: Sequence[dict[str, Any]]) -> str:
     if with_paper:
         parts += [f"Paper values are printed with four decimals (rounding up to {PRINT_ROUNDING:g}); "
                   "diff = ours - paper.", ""]
-    parts += ["## eta (paper Table `simulationsEta`)", "", index_table(records, "eta", markdown=True), "",
-              "## Phi (paper Table `simulationsPhi`)", "", index_table(records, "phi", markdown=True), ""]
+    eta_title, phi_title = ("## eta (paper Table `simulationsEta`)", "## Phi (paper Table `simulationsPhi`)") \
+        if with_paper else ("## eta", "## Phi")
+    parts += [eta_title, "", index_table(records, "eta", markdown=True), "",
+              phi_title, "", index_table(records, "phi", markdown=True), ""]
     if with_paper:
         parts += ["Tolerances checked in CI: eta (all) and Phi (MPCzero) within 5e-5 of the paper; "
                   "Phi (MPCfull, MPCdiag) within 2e-4 of the paper.", ""]
@@ -155,7 +172,7 @@ def markdown_text(records: Sequence[dict[str, Any]]) -> str:
     return "\n".join(parts)
 
 
-def write_reports(records: Sequence[dict[str, Any]], out: Path) -> list[Path]:
+def write_reports(records: Sequence[dict[str, Any]], out: Path, timings: dict[str, Any] | None = None) -> list[Path]:
     """Write ``results.json``, ``results.csv`` and ``tables.md`` into ``out``, atomically.
 
     Parameters
@@ -163,13 +180,15 @@ def write_reports(records: Sequence[dict[str, Any]], out: Path) -> list[Path]:
     records : sequence of dict
     out : Path
         Existing output folder.
+    timings : dict, optional
+        Sweep-level timings stored under ``results.json``'s top-level ``"timings"``.
 
     Returns
     -------
     list of Path
         The files written.
     """
-    files = [(out / "results.json", json_text(records)), (out / "results.csv", csv_text(records)),
+    files = [(out / "results.json", json_text(records, timings)), (out / "results.csv", csv_text(records)),
              (out / "tables.md", markdown_text(records))]
     for path, text in files:
         write_text_atomic(path, text)

@@ -19,6 +19,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -98,27 +99,30 @@ def _finite(value: float | None) -> float | None:
     return float(value) if value is not None and math.isfinite(value) else None
 
 
-def _design(spec: ExperimentSpec, model: Any) -> tuple[Any, dict[str, float]]:
-    """Certified terminal ingredients for MPCfull/MPCdiag (None for MPCzero) and their timings."""
+def _design(spec: ExperimentSpec, model: Any) -> tuple[Any, dict[str, Any]]:
+    """Certified terminal ingredients for MPCfull/MPCdiag (None for MPCzero), timings and warnings."""
     if spec.mpc == "zero":
-        return None, {}
+        return None, {"warnings": []}
     from pnsmpc.terminal import design_terminal_ingredients
 
     net = spec.network
     start = time.perf_counter()
-    design = design_terminal_ingredients(model.A, model.B, net.Q_matrix(), net.R_matrix(),
-                                         net.theta_max, net.u_max, spec.mpc)
-    return design, {"design_time": time.perf_counter() - start,
+    with warnings.catch_warnings(record=True) as caught:  # kept in the record, not on the terminal
+        warnings.simplefilter("always")
+        design = design_terminal_ingredients(model.A, model.B, net.Q_matrix(), net.R_matrix(),
+                                             net.theta_max, net.u_max, spec.mpc)
+    return design, {"warnings": sorted({str(w.message) for w in caught}),"design_time": time.perf_counter() - start,
                     "lmi_compile_time": float(design.compile_time),
                     "lmi_solve_time": float(design.solve_time)}
 
 
-def _design_info(spec: ExperimentSpec, design: Any) -> dict[str, Any] | None:
+def _design_info(spec: ExperimentSpec, design: Any, caught: list[str]) -> dict[str, Any] | None:
     if design is None:
         return None
     cert = design.certificate
     return {"structure": spec.mpc, "lmi_status": str(design.status), "certified": bool(cert.passed),
-            "level": float(design.level), "failures": list(getattr(cert, "failures", []))}
+            "level": float(design.level), "failures": list(getattr(cert, "failures", [])),
+            "warnings": caught}
 
 
 def _classify(result: SimulationResult, design: Any) -> tuple[str, str | None]:
@@ -188,8 +192,9 @@ def _run(spec: ExperimentSpec) -> ExperimentOutcome:
     try:
         model = discretize(continuous_model(net), spec.discretization, net.Ts)
         design, design_times = _design(spec, model)
+        caught = design_times.pop("warnings")
         timings.update(design_times)
-        record["design"] = _design_info(spec, design)
+        record["design"] = _design_info(spec, design, caught)
         start = time.perf_counter()
         problem = MpcProblem.for_power_network(
             model.A, model.B, model.L, theta_max=net.theta_max, u_max=net.u_max, N=net.mpc.N,

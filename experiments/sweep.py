@@ -221,7 +221,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         outcomes = run_all(specs, out, args.jobs, args.quiet)
         records = [o.record for o in outcomes]
-        write_reports(records, out)
+        write_reports(records, out, {"experiments_wall_time": time.perf_counter() - start, "jobs": args.jobs})
         if not args.no_plots:
             _plots(specs, outcomes, out)
     except KeyboardInterrupt:

@@ -1,0 +1,120 @@
+"""CI tables comparison: the 18 benchmark experiments against the paper and the reference runs.
+
+The default sweep runs once per session (``--no-plots``, two worker processes). Checked:
+
+- eta, all 18: within 5e-5 of the paper's printed value (Table ``simulationsEta``);
+- Phi, MPCzero: within 5e-5 of the paper and 2e-6 of the reference run;
+- Phi, MPCfull/MPCdiag: within 2e-4 of the paper (the reference full/diag runs are inexact
+  solves, see /work/shared/reference/hycon2/README.md);
+- eta vs the reference run: within 2e-6 for MPCzero; for MPCfull/MPCdiag within 2e-6, or
+  else the gap is shown to be the reference run's own (inexact solve): our exact controller
+  with the *reference's* S gives our eta to 1e-7, and the gap stays below 2e-5;
+- the statement printed in ``tables.md`` about full/diag Phi holds.
+Reference values: ``tests/data/hycon2_reference_indexes.json`` / ``hycon2_reference.npz``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from experiments import report, sweep
+from experiments.paper import PAPER_ETA, PAPER_PHI
+from pnsmpc import continuous_model, discretize, load_mat, load_scenario, simulate_closed_loop
+
+pytest.importorskip("pnsmpc.terminal", reason="the terminal design glue (pnsmpc.terminal) has not landed")
+
+KEYS = [(s, d, m) for s in ("scenario1", "scenario2", "scenario3") for d in ("D", "Dss") for m in ("full", "diag", "zero")]
+
+
+def ref_key(key: tuple[str, str, str]) -> str:
+    s, d, m = key
+    return f"{s}/{d}_MPC{m}"
+
+
+@pytest.fixture(scope="session")
+def sweep_out(tmp_path_factory) -> tuple[int, Path]:
+    out = tmp_path_factory.mktemp("sweep") / "results"
+    rc = sweep.main(["--out", str(out), "--no-plots", "--quiet", "--jobs", "2"])
+    return rc, out
+
+
+@pytest.fixture(scope="session")
+def records(sweep_out) -> dict[tuple[str, str, str], dict]:
+    doc = json.loads((sweep_out[1] / "results.json").read_text())
+    return {(r["scenario"], r["discretization"], r["mpc"]): r for r in doc["experiments"]}
+
+
+def test_all_18_ok(sweep_out, records):
+    rc, out = sweep_out
+    assert list(records) == KEYS
+    bad = {ref_key(k): (r["status"], r["reason"]) for k, r in records.items() if r["status"] != "ok"}
+    assert not bad
+    assert rc == 0
+    for key in KEYS:
+        assert (out / ref_key(key) / "dataSim.mat").is_file()
+
+
+@pytest.mark.parametrize("key", KEYS, ids=ref_key)
+def test_eta_vs_paper(records, key):
+    assert abs(records[key]["eta"] - PAPER_ETA[key]) <= 5e-5
+
+
+@pytest.mark.parametrize("key", KEYS, ids=ref_key)
+def test_phi_vs_paper(records, key):
+    tol = 5e-5 if key[2] == "zero" else 2e-4
+    assert abs(records[key]["phi"] - PAPER_PHI[key]) <= tol
+
+
+@pytest.mark.parametrize("key", [k for k in KEYS if k[2] == "zero"], ids=ref_key)
+def test_mpczero_vs_reference(records, reference, key):
+    ref = reference.indexes[ref_key(key)]
+    assert abs(records[key]["eta"] - ref["eta"]) <= 2e-6
+    assert abs(records[key]["phi"] - ref["Phi"]) <= 2e-6
+
+
+def _eta_with_reference_S(reference, key) -> float:
+    from pnsmpc.controller import CentralizedMpc
+    from pnsmpc.mpc_problem import MpcProblem
+
+    s, d, _ = key
+    net = load_scenario(s)
+    model = discretize(continuous_model(net), d, net.Ts)
+    S = reference[ref_key(key)]["S"]
+    problem = MpcProblem.for_power_network(model.A, model.B, model.L, theta_max=net.theta_max, u_max=net.u_max,
+                                           N=net.mpc.N, q_diag=net.mpc.Q, r=net.mpc.R, terminal="ellipsoid", S=S)
+    res = simulate_closed_loop(net, CentralizedMpc(problem), model=model, S=S)
+    assert res.all_optimal
+    return res.eta
+
+
+@pytest.mark.parametrize("key", [k for k in KEYS if k[2] != "zero"], ids=ref_key)
+def test_full_diag_eta_vs_reference(records, reference, key):
+    ours, ref = records[key]["eta"], reference.indexes[ref_key(key)]["eta"]
+    if abs(ours - ref) <= 2e-6:
+        return
+    # The gap is the reference run's: with the reference's own S our exact controller gives our eta.
+    assert abs(ours - ref) <= 2e-5
+    assert abs(_eta_with_reference_S(reference, key) - ours) <= 1e-7
+
+
+@pytest.mark.parametrize("key", [k for k in KEYS if k[2] != "zero"], ids=ref_key)
+def test_full_diag_design_matches_reference_S(sweep_out, reference, key):
+    S = load_mat(sweep_out[1] / ref_key(key) / "dataSim.mat").setup["S"]
+    S_ref = reference[ref_key(key)]["S"]
+    # the reference MPCdiag S is block-diagonal only to ~1e-5 (off-block entries ~4e-6)
+    assert np.linalg.norm(S - S_ref) <= 1e-4 * np.linalg.norm(S_ref)
+
+
+def test_tables_md_note_holds(sweep_out, records, reference):
+    """tables.md says: ours is below the reference runs' Phi for all full/diag, by the stated range."""
+    md = (sweep_out[1] / "tables.md").read_text()
+    assert report.PHI_GAP in md and "6.5e-5" in md
+    gaps = [records[k]["phi"] - reference.indexes[ref_key(k)]["Phi"] for k in KEYS if k[2] != "zero"]
+    lo, hi = report.PHI_GAP_RANGE
+    assert all(-hi <= g <= -lo for g in gaps), gaps
+    eta_gaps = [abs(records[k]["eta"] - reference.indexes[ref_key(k)]["eta"]) for k in KEYS if k[2] != "zero"]
+    assert max(eta_gaps) <= report.ETA_GAP_MAX
