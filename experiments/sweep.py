@@ -34,6 +34,7 @@ from experiments.report import console_text, write_reports
 from experiments.runner import DISCRETIZATION_NAMES, MPC_NAMES, ExperimentOutcome, ExperimentSpec, run_experiment
 from pnsmpc import SCENARIO_NAMES, NetworkFileError, load_scenario, read_network, save_mat
 
+_COST = {"full": 0, "diag": 1, "zero": 2}  # submission rank in a process pool
 _SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
 
@@ -186,7 +187,9 @@ def run_all(specs: Sequence[ExperimentSpec], out: Path, jobs: int, quiet: bool) 
     else:
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=min(jobs, len(specs)), mp_context=ctx) as pool:
-            futures = {pool.submit(run_experiment, spec): k for k, spec in enumerate(specs)}
+            # longest first (LMI designs, bigger networks) for a better balance; order of results is fixed
+            order = sorted(range(len(specs)), key=lambda k: (_COST[specs[k].mpc], -specs[k].network.n_states, k))
+            futures = {pool.submit(run_experiment, specs[k]): k for k in order}
             try:
                 for done, fut in enumerate(as_completed(futures), 1):
                     finish(futures[fut], fut.result(), done)
