@@ -1,6 +1,6 @@
 """The convex (E = S^-1, Y = K E) form of the design, built and solved with cvxpy.
 
-In scaled coordinates (see :mod:`lmi.scaling`) the problem is::
+In coordinates x = T z, u = W v (see :mod:`lmi.scaling`) the problem is::
 
     maximize    log det E
     subject to  [ E          (A E + B Y)'  (Cq E)'  (Cr Y)' ]
@@ -24,6 +24,7 @@ import cvxpy as cp
 import numpy as np
 
 from ._validate import Problem
+from .scaling import block_inv
 from .structure import block_masks, general_map, symmetric_map
 
 DEFAULT_CLARABEL = {
@@ -59,19 +60,20 @@ def _factor(M: np.ndarray) -> np.ndarray:
 
 def solve_scaled(
     prob: Problem,
-    t: np.ndarray,
-    w: np.ndarray,
+    T: np.ndarray,
+    W: np.ndarray,
     backoff: float = 0.0,
     solver_options: dict | None = None,
 ) -> RawSolution:
-    """Build and solve the design in coordinates x = diag(t) z, u = diag(w) v.
+    """Build and solve the design in coordinates x = T z, u = W v.
 
     Parameters
     ----------
     prob : Problem
         Validated problem (original coordinates).
-    t, w : ndarray
-        State and input scales.
+    T, W : ndarray
+        Invertible state and input changes of coordinates, block-diagonal for the
+        partition (see :mod:`lmi.scaling`).
     backoff : float
         Tightening of the Lyapunov inequality (Q + backoff I in scaled coordinates) and
         of the constraints (bound 1 - backoff), used to repair a failed certificate.
@@ -84,10 +86,11 @@ def solve_scaled(
     """
     tic = time.perf_counter()
     A, B, n, m = prob.A, prob.B, *prob.B.shape
-    Az = A * (t[None, :] / t[:, None])
-    Bz = B * (w[None, :] / t[:, None])
-    Hz = prob.H * t[None, :]
-    Gz = prob.G * w[None, :]
+    Tinv = block_inv(T, prob.state_sizes)
+    Az = Tinv @ A @ T
+    Bz = Tinv @ B @ W
+    Hz = prob.H @ T
+    Gz = prob.G @ W
     mask_e, mask_y = block_masks(prob.state_sizes, prob.input_sizes)
     PE, PY = symmetric_map(mask_e), general_map(mask_y)
     e = cp.Variable(PE.shape[1])
@@ -95,8 +98,8 @@ def solve_scaled(
     E = cp.reshape(PE @ e, (n, n), order="F")
     Y = cp.reshape(PY @ y, (m, n), order="F")
     blocks = _blocks(prob)
-    Qz = prob.Q * np.outer(t, t) + backoff * np.eye(n)
-    Rz = prob.R * np.outer(w, w)
+    Qz = T.T @ prob.Q @ T + backoff * np.eye(n)
+    Rz = W.T @ prob.R @ W
     # V >= E Q E and U >= Y' R Y, block by block when Q (resp. R) is conformal with
     # the partition (then E Q E, Y' R Y are block-diagonal): small cones instead of
     # one of size 2n, which is what makes the block design fast in Clarabel.
@@ -135,9 +138,9 @@ def solve_scaled(
         return RawSolution(None, None, status, compile_time, solve_time, iters)
     Ez = (PE @ e.value).reshape((n, n), order="F")
     Yz = (PY @ y.value).reshape((m, n), order="F")
-    E_orig = Ez * np.outer(t, t)
+    E_orig = T @ Ez @ T.T
     Kz = _block_solve(Yz, Ez, prob)
-    K_orig = Kz * (w[:, None] / t[None, :])
+    K_orig = W @ Kz @ Tinv
     return RawSolution(E_orig, K_orig, status, compile_time, solve_time, iters)
 
 
@@ -207,3 +210,35 @@ def _input_groups(G: np.ndarray, blocks, n: int, m: int):
                 yield s, i, rows
     else:
         yield slice(0, n), slice(0, m), np.arange(G.shape[0])
+
+
+def structured_stability_margin(prob: Problem, solver_options: dict | None = None) -> float:
+    """Phase-I diagnosis: the largest s with E - (AE+BY)'E^-1(AE+BY) >= s I, 0 < E <= I.
+
+    E and Y have the problem's block pattern. s > 0 iff some structured K makes A + BK
+    Schur with a Lyapunov matrix of that structure (the Q, R terms can then be met by
+    scaling E down), so s <= 0 proves the structured design infeasible.
+
+    Returns
+    -------
+    float
+        The optimal s (nan if the solver failed).
+    """
+    n, m = prob.B.shape
+    mask_e, mask_y = block_masks(prob.state_sizes, prob.input_sizes)
+    PE, PY = symmetric_map(mask_e), general_map(mask_y)
+    e, y, s = cp.Variable(PE.shape[1]), cp.Variable(PY.shape[1]), cp.Variable()
+    E = cp.reshape(PE @ e, (n, n), order="F")
+    Y = cp.reshape(PY @ y, (m, n), order="F")
+    F = prob.A @ E + prob.B @ Y
+    L = cp.bmat([[E - s * np.eye(n), F.T], [F, E]])
+    cons = [0.5 * (L + L.T) >> 0, np.eye(n) - E >> 0]
+    problem = cp.Problem(cp.Maximize(s), cons)
+    opts = dict(DEFAULT_CLARABEL)
+    opts.update(solver_options or {})
+    opts.update(max_iter=max(100, int(opts.get("max_iter", 100))))
+    try:
+        problem.solve(solver=cp.CLARABEL, **opts)
+    except cp.error.SolverError:
+        return float("nan")
+    return float(s.value) if s.value is not None else float("nan")

@@ -8,17 +8,18 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
-from ._sdp import solve_scaled
+from ._sdp import solve_scaled, structured_stability_margin
 from ._validate import Problem, validate
 from .certificate import LYAPUNOV_TOL, Certificate, certify, inverse_blocks
 from .errors import LmiInfeasibleError, LmiInputError, LmiNumericalError
-from .scaling import riccati_scaling, solution_scaling
+from .scaling import riccati_reference, whitening
 
 __all__ = ["TerminalDesign", "design_terminal"]
 
 #: largest relative enlargement of S accepted as a repair (log det S moves by n * this)
 MAX_REPAIR = 1e-6
 _BACKOFFS = (0.0, 0.0, 1e-8, 1e-6)
+_CONVERGED = ("optimal", "optimal_inaccurate")
 _INFEASIBLE = ("infeasible", "infeasible_inaccurate")
 _UNBOUNDED = ("unbounded", "unbounded_inaccurate")
 
@@ -44,8 +45,9 @@ class TerminalDesign:
     certificate : Certificate
         The passed a-posteriori check.
     extras : dict
-        ``logdet_S``, ``repair`` (relative enlargement of S applied), ``attempts``
-        (per-solve status, times, scaling, backoff), ``state_scale``, ``input_scale``.
+        ``logdet_S``, ``repair`` (relative enlargement of S applied), ``method``
+        ("riccati" or "sdp"), ``attempts`` (per-solve status, times, transforms,
+        backoff, certificate failures).
     """
 
     S: np.ndarray
@@ -99,6 +101,34 @@ def _repair_step(prob: Problem, S: np.ndarray, K: np.ndarray, cert: Certificate)
     return need
 
 
+def _certify_repaired(prob: Problem, E: np.ndarray, K: np.ndarray, tol: float):
+    """Certificate of (E^-1, K), after a small enlargement of S when that fixes it."""
+    S = inverse_blocks(0.5 * (E + E.T), prob.state_sizes)
+    cert = certify(prob.A, prob.B, prob.Q, prob.R, S, K, prob.H, prob.G, 1.0, tol)
+    repair = 0.0
+    if np.isfinite(cert.min_eig_S) and cert.min_eig_S > 0 and (
+        not cert.passed or cert.lyapunov_max_eig > 0
+    ):
+        step = _repair_step(prob, S, K, cert)
+        if step <= MAX_REPAIR:
+            S2 = S * (1.0 + step)
+            cert2 = certify(prob.A, prob.B, prob.Q, prob.R, S2, K, prob.H, prob.G, 1.0, tol)
+            if cert2.passed:
+                S, cert, repair = S2, cert2, step
+    return S, cert, repair
+
+
+def _result(S, K, status, attempts, cert, repair, method) -> TerminalDesign:
+    return TerminalDesign(
+        S=S, K=K, level=1.0, status=status,
+        compile_time=sum(a["compile_time"] for a in attempts),
+        solve_time=sum(a["solve_time"] for a in attempts),
+        certificate=cert,
+        extras={"logdet_S": float(np.linalg.slogdet(S)[1]), "repair": repair,
+                "attempts": attempts, "method": method},
+    )
+
+
 def design_terminal(
     A,
     B,
@@ -113,6 +143,7 @@ def design_terminal(
     partition=None,
     solver_options: dict | None = None,
     tol: float = LYAPUNOV_TOL,
+    method: str = "auto",
 ) -> TerminalDesign:
     """Design S = S' > 0 and K with (A+BK)'S(A+BK) - S <= -Q - K'RK, max volume.
 
@@ -146,6 +177,11 @@ def design_terminal(
         Clarabel settings overriding ``lmi._sdp.DEFAULT_CLARABEL``.
     tol : float
         Tolerance on the certified relative Lyapunov residual.
+    method : {"auto", "sdp"}
+        ``"auto"``: for the full structure first try the Riccati solution (P, K_lqr);
+        every feasible S satisfies S >= P, so if (P, K_lqr) passes the certificate
+        with the constraints it is *the* optimum (unique maximizer of log det S^-1)
+        and no SDP is needed. Otherwise, and always with ``"sdp"``, solve the SDP.
 
     Returns
     -------
@@ -164,15 +200,31 @@ def design_terminal(
     """
     prob = validate(A, B, Q, R, state_constraints, input_constraints, state_bound,
                     input_bound, structure, partition)
+    if method not in ("auto", "sdp"):
+        raise LmiInputError(f"method must be 'auto' or 'sdp', got {method!r}")
     _check_stabilizable(prob.A, prob.B)
-    t, w, _ = riccati_scaling(prob.A, prob.B, prob.Q, prob.R)
     attempts: list[dict] = []
+    tic = time.perf_counter()
+    ref = riccati_reference(prob.A, prob.B, prob.Q, prob.R)
+    if method == "auto" and prob.structure == "full" and ref is not None and ref[2] == 0:
+        S, cert, repair = _certify_repaired(prob, np.linalg.inv(ref[0]), ref[1], tol)
+        info = {"status": "riccati", "compile_time": 0.0,
+                "solve_time": time.perf_counter() - tic, "iterations": None,
+                "backoff": 0.0, "certificate_passed": cert.passed,
+                "failures": list(cert.failures)}
+        if cert.passed:
+            return _result(S, ref[1], "optimal", [info], cert, repair, "riccati")
+        attempts.append(info)
+    if ref is None:
+        T, W = np.eye(prob.A.shape[0]), np.eye(prob.B.shape[1])
+    else:
+        T, W = whitening(np.linalg.inv(ref[0]), ref[1], prob.state_sizes, prob.input_sizes)
     last_cert, statuses = None, []
     for backoff in _BACKOFFS:
-        raw = solve_scaled(prob, t, w, backoff, solver_options)
+        raw = solve_scaled(prob, T, W, backoff, solver_options)
         info = {"status": raw.status, "compile_time": raw.compile_time,
                 "solve_time": raw.solve_time, "iterations": raw.iterations,
-                "backoff": backoff, "state_scale": t, "input_scale": w}
+                "backoff": backoff, "state_transform": T, "input_transform": W}
         attempts.append(info)
         statuses.append(raw.status)
         if raw.status in _UNBOUNDED:
@@ -180,45 +232,29 @@ def design_terminal(
                 "the ellipsoid volume is unbounded: Q is singular on directions that no "
                 "constraint limits; make Q definite or add state constraints"
             )
-        if raw.E is None:
-            continue
+        if raw.E is None or raw.status not in _CONVERGED:
+            continue  # a non-converged iterate may be feasible but is not the optimum
         try:
-            S = inverse_blocks(0.5 * (raw.E + raw.E.T), prob.state_sizes)
-            K = raw.K
-            cert = certify(prob.A, prob.B, prob.Q, prob.R, S, K, prob.H, prob.G, 1.0, tol)
+            S, cert, repair = _certify_repaired(prob, raw.E, raw.K, tol)
         except np.linalg.LinAlgError as exc:
             info["error"] = f"certificate failed: {exc}"
             continue
-        repair = 0.0
-        if np.isfinite(cert.min_eig_S) and cert.min_eig_S > 0 and (
-            not cert.passed or cert.lyapunov_max_eig > 0
-        ):
-            step = _repair_step(prob, S, K, cert)
-            if step <= MAX_REPAIR:
-                S2 = S * (1.0 + step)
-                cert2 = certify(prob.A, prob.B, prob.Q, prob.R, S2, K, prob.H, prob.G,
-                                1.0, tol)
-                if cert2.passed:
-                    S, cert, repair = S2, cert2, step
+        K = raw.K
         info["certificate_passed"] = cert.passed
         info["failures"] = list(cert.failures)
         last_cert = cert
         if cert.passed:
-            return TerminalDesign(
-                S=S, K=K, level=1.0, status=raw.status,
-                compile_time=sum(a["compile_time"] for a in attempts),
-                solve_time=sum(a["solve_time"] for a in attempts),
-                certificate=cert,
-                extras={"logdet_S": float(np.linalg.slogdet(S)[1]), "repair": repair,
-                        "attempts": attempts, "state_scale": t, "input_scale": w},
-            )
+            return _result(S, K, raw.status, attempts, cert, repair, "sdp")
         if cert.min_eig_S > 0:
-            t, w = solution_scaling(np.linalg.inv(S), K)
-    if all(s in _INFEASIBLE for s in statuses):
+            T, W = whitening(inverse_blocks(S, prob.state_sizes), K, prob.state_sizes,
+                             prob.input_sizes)
+    margin = structured_stability_margin(prob)
+    if margin <= 1e-7 or (np.isnan(margin) and all(s in _INFEASIBLE for s in statuses)):
         raise LmiInfeasibleError(
-            f"the solver reports the {structure} design infeasible in every attempt "
-            f"({statuses}): no {'block-diagonal ' if structure == 'block' else ''}"
-            "S, K satisfy the Lyapunov inequality within the constraints"
+            f"the {structure} design is infeasible: no "
+            f"{'block-diagonal ' if structure == 'block' else ''}S, K make A + BK Schur "
+            f"with (A+BK)'S(A+BK) < S (phase-I stability margin {margin:.3g} <= 0; "
+            f"solver statuses {statuses})"
         )
     why = "; ".join(last_cert.failures) if last_cert is not None else "no solution returned"
     raise LmiNumericalError(
