@@ -1,0 +1,108 @@
+"""Benchmark of the terminal-ingredient designs (lmi): compile and solve times.
+
+``bench_lmi_designs(cases)`` takes the problem data itself (A, B, Q, R, theta_max,
+u_max per case) and does not read any test data. The ``__main__`` block, for now,
+takes the 12 benchmark models from ``tests/data/hycon2_reference.npz`` and prints a
+table (also with the SDP forced for the full structure, i.e. without the Riccati
+shortcut)::
+
+    python -m experiments.bench_lmi
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+
+from lmi import LmiError, design_terminal
+
+__all__ = ["bench_lmi_designs"]
+
+
+def _one(A, B, Q, R, theta_max, u_max, structure, input_margin, method) -> dict:
+    M = B.shape[1]
+    state_bound = np.full(4 * M, np.inf)
+    state_bound[::4] = theta_max
+    kw = {"structure": "full"}
+    if structure == "diag":
+        kw = {"structure": "block", "partition": (np.full(M, 4), np.ones(M, dtype=int))}
+    margin = np.zeros(M) if input_margin is None else np.asarray(input_margin, float)
+    tic = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        d = design_terminal(A, B, Q, R, state_bound=state_bound,
+                            input_bound=np.asarray(u_max, float) - margin, method=method, **kw)
+    return {"wall_time": time.perf_counter() - tic, "compile_time": d.compile_time,
+            "solve_time": d.solve_time, "status": d.status, "method": d.extras["method"],
+            "solves": len(d.extras["attempts"]), "logdet": d.extras["logdet_S"],
+            "lyapunov_residual": d.certificate.lyapunov_residual}
+
+
+def bench_lmi_designs(cases: list[dict], method: str = "auto") -> list[dict]:
+    """Run the designs and time them.
+
+    Parameters
+    ----------
+    cases : list of dict
+        Each with keys ``scenario``, ``disc``, ``structure`` ("full" | "diag"), ``A``,
+        ``B``, ``Q``, ``R``, ``theta_max``, ``u_max`` and optionally ``input_margin``.
+    method : {"auto", "sdp"}
+        Passed to :func:`lmi.design_terminal`.
+
+    Returns
+    -------
+    list of dict
+        Per case: scenario, disc, structure, compile_time, solve_time, wall_time, status,
+        method, solves, logdet, lyapunov_residual (or status "failed: ...").
+    """
+    rows = []
+    for c in cases:
+        row = {k: c[k] for k in ("scenario", "disc", "structure")}
+        try:
+            row.update(_one(c["A"], c["B"], c["Q"], c["R"], c["theta_max"], c["u_max"],
+                            c["structure"], c.get("input_margin"), method))
+        except LmiError as exc:
+            row["status"] = f"failed: {type(exc).__name__}: {exc}"[:200]
+        rows.append(row)
+    return rows
+
+
+def _npz_cases() -> list[tuple[dict, float]]:
+    from pathlib import Path
+
+    npz = np.load(Path(__file__).resolve().parents[1] / "tests" / "data" / "hycon2_reference.npz")
+    u_max = {"scenario1": [0.5, 0.65, 0.65, 0.55], "scenario2": [0.5, 0.65, 0.65, 0.55, 0.5],
+             "scenario3": [0.5, 0.65, 0.65, 0.5]}
+    out = []
+    for sc, um in u_max.items():
+        for disc in ("D", "Dss"):
+            for structure, mpc in (("full", "MPCfull"), ("diag", "MPCdiag")):
+                key = f"{sc}/{disc}_{mpc}/"
+                A, B, Q, R = (npz[key + k] for k in "ABQR")
+                case = {"scenario": sc, "disc": disc, "structure": structure, "A": A, "B": B,
+                        "Q": Q, "R": R, "theta_max": np.full(B.shape[1], 0.1),
+                        "u_max": np.array(um),
+                        "input_margin": np.abs(npz[key + "load"]).max(axis=0)}
+                out.append((case, float(np.linalg.slogdet(npz[key + "S"])[1])))
+    return out
+
+
+if __name__ == "__main__":
+    pairs = _npz_cases()
+    cases = [c for c, _ in pairs]
+    refs = {(c["scenario"], c["disc"], c["structure"]): r for c, r in pairs}
+    full_only = [c for c in cases if c["structure"] == "full"]
+    rows = bench_lmi_designs(cases) + bench_lmi_designs(full_only, method="sdp")
+    print(f"{'scenario':10s} {'disc':4s} {'struct':6s} {'method':8s} {'n':>2s} {'compile':>8s} "
+          f"{'solve':>7s} {'wall':>7s} {'logdet':>12s} {'diff_ref':>9s} {'lyap_res':>9s} status")
+    for r in rows:
+        ref = refs[(r["scenario"], r["disc"], r["structure"])]
+        if "logdet" not in r:
+            print(r["scenario"], r["disc"], r["structure"], r["status"])
+            continue
+        print(f"{r['scenario']:10s} {r['disc']:4s} {r['structure']:6s} {r['method']:8s} "
+              f"{r['solves']:2d} {r['compile_time']:8.3f} {r['solve_time']:7.3f} "
+              f"{r['wall_time']:7.3f} {r['logdet']:12.6f} {r['logdet'] - ref:9.1e} "
+              f"{r['lyapunov_residual']:9.1e} {r['status']}")
