@@ -41,9 +41,10 @@ import numpy as np
 
 DEFAULT_SIZES = (5, 10, 20, 50, 100)
 DEFAULT_TOPOLOGIES = ("ring_chords", "grid")
-DEFAULT_CASES = ("condensed:qpoases", "condensed:daqp", "sparse:hpipm", "sparse:osqp", "sparse:qrqp",
-                 "lmi:block")
-DEFAULT_BUDGET = 120.0
+DEFAULT_CASES = ("condensed:qpoases+daqp", "sparse:hpipm", "sparse:osqp", "sparse:qrqp", "lmi:block")
+DEFAULT_BUDGET = 300.0
+#: the closed loop of one case stops after this many seconds (recorded as fewer steps)
+LOOP_BUDGET = 45.0
 SCALING_TSIM = 40
 
 
@@ -93,44 +94,81 @@ def run_case(spec: dict) -> dict:
 
 
 def _run_mpc(net, model, kind: str, solver: str, budget: float) -> dict:
+    """Closed loop with one controller; for ``condensed`` also the bare QP of each plugin.
+
+    ``condensed:<s1>+<s2>...``: one :class:`CentralizedMpc` (qpOASES, as shipped: active-set
+    map first, QP only on active-set changes) drives the loop; at every step the same
+    theta is also given to a bare ``casadi.conic`` of each listed plugin on the same
+    condensed QP (the QP solved from scratch/hot-started every step), which is timed
+    and compared. ``sparse:<s>``: :class:`SparseMpc` drives the loop.
+    """
+    from pnsmpc.model import continuous_model
     from pnsmpc.mpc_problem import MpcProblem
     from pnsmpc.plant import make_plant
-    from pnsmpc.model import continuous_model
 
     pb = MpcProblem.for_power_network(model.A, model.B, model.L, theta_max=net.theta_max, u_max=net.u_max,
                                       N=net.mpc.N, q_diag=net.mpc.Q, r=net.mpc.R, terminal="zero")
     t = time.perf_counter()
+    bare = {}
     if kind == "condensed":
         from pnsmpc.controller import CentralizedMpc
-        ctrl = CentralizedMpc(pb, solver)
+        from pnsmpc.qp_backend import ConicBackend
+
+        ctrl = CentralizedMpc(pb, "qpoases")
+        build = time.perf_counter() - t
+        for name in [s for s in solver.split("+") if s]:
+            t = time.perf_counter()
+            bare[name] = (ConicBackend(ctrl.qp, name), time.perf_counter() - t)
         size = {"nz": int(ctrl.qp.nz), "n_rows": int(ctrl.qp.Ag.shape[0])}
     elif kind == "sparse":
         from pnsmpc.sparse_mpc import SparseMpc
+
         ctrl = SparseMpc(pb, solver)
+        build = time.perf_counter() - t
         size = {"nz": int(ctrl.nw), "nnz_H": ctrl.nnz_H, "nnz_Aeq": ctrl.nnz_A}
     else:
         raise ValueError(f"unknown case kind {kind!r}")
-    build = time.perf_counter() - t
     plant = make_plant(continuous_model(net), "exact", net.Ts)
     loads = net.load_profile()
     x = np.zeros(net.n_states)
-    times, statuses = [], {}
-    loop_budget = max(1.0, budget / 2 - build)
+    times, cpu, statuses = [], [], {}
+    bare_times = {k: [] for k in bare}
+    bare_cpu = {k: [] for k in bare}
+    bare_fail = {k: 0 for k in bare}
+    bare_du = {k: 0.0 for k in bare}
+    loop_budget = max(2.0, min(LOOP_BUDGET, 0.8 * budget - build - sum(v[1] for v in bare.values())))
     t_loop = time.perf_counter()
     for k in range(net.Tsim):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         st = ctrl.step(x, loads[k])
         times.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
         statuses[st.status] = statuses.get(st.status, 0) + 1
+        theta = np.concatenate((x, loads[k]))
+        for name, (backend, _) in bare.items():
+            t, c = time.perf_counter(), time.process_time()
+            ok, _, z, _, _ = backend.solve(theta)
+            bare_times[name].append(time.perf_counter() - t)
+            bare_cpu[name].append(time.process_time() - c)
+            if ok:
+                bare_du[name] = max(bare_du[name], float(np.abs(z[:pb.m] - st.u).max()))
+            else:
+                bare_fail[name] += 1
         x = plant.step(x, st.u, loads[k])
         if time.perf_counter() - t_loop > loop_budget and k + 1 < net.Tsim:
             break
-    res = {"build_time": build, "step": step_stats(times), "steps": len(times), "Tsim": net.Tsim,
+    res = {"build_time": build, "step": step_stats(times), "step_cpu": step_stats(cpu), "steps": len(times),
+           "Tsim": net.Tsim,
            "statuses": statuses, **size}
     if len(times) < net.Tsim:
         res["note"] = f"loop stopped after {len(times)} of {net.Tsim} steps (budget)"
     if hasattr(ctrl, "path_counts"):
         res["paths"] = {k: v for k, v in ctrl.path_counts.items() if v}
+    if bare:
+        res["bare_qp"] = {name: {"setup_time": bare[name][1], "step": step_stats(bare_times[name]),
+                                 "step_cpu": step_stats(bare_cpu[name]),
+                                 "failures": bare_fail[name], "max_input_difference": bare_du[name]}
+                          for name in bare}
     return res
 
 
@@ -171,6 +209,36 @@ def run_in_child(spec: dict, timeout: float) -> dict:
     res = json.loads(lines[-1])
     res["child_wall_time"] = wall
     return res
+
+
+def expand_record(rec: dict) -> list[dict]:
+    """Give each timed formulation its own record (``label``).
+
+    A ``condensed:...`` child measures the controller and the bare QP of each plugin on
+    the same loop; they become ``condensed/controller`` and ``condensed/qp:<plugin>``
+    (build time = condensing + that plugin's setup, peak RSS of the shared child).
+    """
+    kind, _, solver = rec["case"].partition(":")
+    base = dict(rec)
+    bare = base.pop("bare_qp", None)
+    if kind == "condensed":
+        base["label"] = "condensed/controller"
+        out = [base]
+        names = bare.keys() if bare else [s for s in solver.split("+") if s]
+        for name in names:
+            r = {k: v for k, v in rec.items() if k in ("M", "n_states", "topology", "scheme", "case", "skipped",
+                                                      "error", "peak_rss_mb", "nz", "n_rows", "Tsim", "steps")}
+            r["label"] = f"condensed/qp:{name}"
+            if bare and name in bare:
+                b = bare[name]
+                r.update(build_time=rec["build_time"] + b["setup_time"], step=b["step"], step_cpu=b["step_cpu"],
+                         bare_failures=b["failures"], max_input_difference=b["max_input_difference"])
+                if b["failures"]:
+                    r["note"] = f"{b['failures']} failed solves"
+            out.append(r)
+        return out
+    base["label"] = f"sparse/qp:{solver}" if kind == "sparse" else f"lmi/{solver}"
+    return [base]
 
 
 def fit_exponent(Ms: Sequence[float], values: Sequence[float]) -> float | None:
@@ -215,17 +283,19 @@ def run_scaling(sizes: Sequence[int] = DEFAULT_SIZES, topologies: Sequence[str] 
                         rec.update(run_in_child(spec, timeout=budget))
                         if "skipped" in rec:
                             too_slow[key] = M
-                    records.append(rec)
-                    if progress:
-                        progress(rec)
+                    for r in expand_record(rec):
+                        records.append(r)
+                        if progress:
+                            progress(r)
     exponents = {}
+    labels = list(dict.fromkeys(r["label"] for r in records))
     for topology in topologies:
         for scheme in schemes:
-            for case in cases:
+            for label in labels:
                 sel = [r for r in records if r["topology"] == topology and r["scheme"] == scheme
-                       and r["case"] == case]
+                       and r["label"] == label]
                 if sel:
-                    exponents[f"{topology}/{scheme}/{case}"] = fit_exponent(
+                    exponents[f"{topology}/{scheme}/{label}"] = fit_exponent(
                         [r["M"] for r in sel], [case_metric(r) for r in sel])
     return {"sizes": list(sizes), "topologies": list(topologies), "schemes": list(schemes), "cases": list(cases),
             "budget_s": budget, "Tsim": Tsim, "seed": seed, "records": records, "exponents": exponents}
@@ -234,7 +304,7 @@ def run_scaling(sizes: Sequence[int] = DEFAULT_SIZES, topologies: Sequence[str] 
 def best_at(study: dict, M: int, kind: str = "") -> dict | None:
     """Fastest MPC record (by median step time) at size M (optionally of kind 'condensed'/'sparse')."""
     sel = [r for r in study["records"] if r["M"] == M and "step" in r and r["step"]["median"] is not None
-           and r["case"].startswith(kind) and not r["case"].startswith("lmi")]
+           and r["label"].startswith(kind) and not r["label"].startswith("lmi")]
     return min(sel, key=lambda r: r["step"]["median"]) if sel else None
 
 
@@ -247,11 +317,11 @@ def plot_scaling(study: dict, path: Path) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     for ax, lmi in zip(axes, (False, True)):
         for label, exp in study["exponents"].items():
-            topology, scheme, case = label.split("/")
+            topology, scheme, case = label.split("/", 2)
             if case.startswith("lmi") != lmi:
                 continue
             sel = [r for r in study["records"] if r["topology"] == topology and r["scheme"] == scheme
-                   and r["case"] == case]
+                   and r["label"] == case]
             pts = [(r["M"], case_metric(r)) for r in sel if case_metric(r)]
             if not pts:
                 continue
@@ -276,25 +346,26 @@ def plot_scaling(study: dict, path: Path) -> Path:
 
 def markdown_scaling(study: dict) -> str:
     """Markdown table of the study (times in ms for MPC, s for LMI)."""
-    lines = ["| topology | M | states | case | build [s] | median [ms] | p95 [ms] | max [ms] | steps | "
-             "peak RSS [MB] | note |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| topology | M | states | formulation | build [s] | median [ms] | p95 [ms] | max [ms] | steps | "
+             "CPU median [ms] | peak RSS [MB] | note |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in study["records"]:
         note = r.get("skipped") or r.get("error") or r.get("note") or ""
         if "step" in r:
             s = r["step"]
             cells = [f"{r['build_time']:.2f}", *(f"{1e3 * s[k]:.3f}" if s[k] is not None else "-"
-                                                 for k in ("median", "p95", "max")), str(r["steps"])]
+                                                 for k in ("median", "p95", "max")), str(r["steps"]),
+                     f"{1e3 * r['step_cpu']['median']:.3f}" if r.get("step_cpu", {}).get("median") is not None else "-"]
             bad = {k: v for k, v in r.get("statuses", {}).items() if k != "optimal"}
             if bad:
                 note = (note + f" non-optimal: {bad}").strip()
         elif "wall_time" in r and "skipped" not in r and "error" not in r:
             cells = [f"{r.get('compile_time', float('nan')):.2f} compile", f"{r.get('solve_time', float('nan')):.2f} s solve",
-                     "-", f"{r['wall_time']:.2f} s total", "-"]
+                     "-", f"{r['wall_time']:.2f} s total", "-", "-"]
             note = (note + " " + str(r.get("status", ""))).strip()
         else:
-            cells = ["-"] * 5
+            cells = ["-"] * 6
         rss = f"{r['peak_rss_mb']:.0f}" if "peak_rss_mb" in r else "-"
-        lines.append(f"| {r['topology']} | {r['M']} | {r['n_states']} | {r['case']} "
+        lines.append(f"| {r['topology']} | {r['M']} | {r['n_states']} | {r['label']} "
                      f"{'(' + r['scheme'] + ')' if len(study['schemes']) > 1 else ''}| " + " | ".join(cells)
                      + f" | {rss} | {note} |")
     lines.append("")
@@ -332,7 +403,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _progress_line(r: dict) -> str:
-    head = f"{r['topology']:11s} {r['scheme']:3s} M={r['M']:<4d} {r['case']:18s}"
+    head = f"{r['topology']:11s} {r['scheme']:3s} M={r['M']:<4d} {r['label']:22s}"
     if "step" in r and r["step"]["median"] is not None:
         return head + f" build {r['build_time']:.2f}s median {1e3 * r['step']['median']:.3f} ms " \
                       f"max {1e3 * r['step']['max']:.3f} ms rss {r['peak_rss_mb']:.0f} MB"
