@@ -162,6 +162,20 @@ def base_record(spec: ExperimentSpec) -> dict[str, Any]:
     }
 
 
+def failed_outcome(spec: ExperimentSpec, reason: str) -> ExperimentOutcome:
+    """The outcome of an experiment that could not run at all (``status`` ``"failed"``).
+
+    Parameters
+    ----------
+    spec : ExperimentSpec
+    reason : str
+        Why, recorded under ``"reason"``.
+    """
+    record = base_record(spec)
+    record["reason"] = reason
+    return ExperimentOutcome(record, None)
+
+
 def run_experiment(spec: ExperimentSpec) -> ExperimentOutcome:
     """Run one experiment and summarize it.
 

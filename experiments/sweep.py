@@ -31,7 +31,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from experiments.report import console_text, write_reports
-from experiments.runner import DISCRETIZATION_NAMES, MPC_NAMES, ExperimentOutcome, ExperimentSpec, run_experiment
+from experiments.runner import (DISCRETIZATION_NAMES, MPC_NAMES, ExperimentOutcome, ExperimentSpec, failed_outcome,
+                                run_experiment)
 from pnsmpc import SCENARIO_NAMES, NetworkFileError, load_scenario, read_network, save_mat
 
 _COST = {"full": 0, "diag": 1, "zero": 2}  # submission rank in a process pool
@@ -192,7 +193,12 @@ def run_all(specs: Sequence[ExperimentSpec], out: Path, jobs: int, quiet: bool) 
             futures = {pool.submit(run_experiment, specs[k]): k for k in order}
             try:
                 for done, fut in enumerate(as_completed(futures), 1):
-                    finish(futures[fut], fut.result(), done)
+                    k = futures[fut]
+                    try:
+                        outcome = fut.result()
+                    except Exception as exc:  # e.g. a worker killed by a crash in native code
+                        outcome = failed_outcome(specs[k], f"worker process failed ({type(exc).__name__}: {exc})")
+                    finish(k, outcome, done)
             except BaseException:
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise

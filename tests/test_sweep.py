@@ -218,3 +218,13 @@ def test_failed_experiment_recorded_others_run(small_net, tmp_path, capsys, monk
     assert status[("D", "zero")]["status"] == status[("Dss", "zero")]["status"] == "ok"
     assert not stale.exists()
     assert "Experiments not ok" in stdout and "failed" in (out / "tables.md").read_text()
+
+
+def test_worker_failure_is_recorded(tmp_path):
+    """A task that cannot reach its worker (here: unpicklable) is recorded as failed, not raised."""
+    net = sweep.load_scenario("scenario1")
+    bad = runner.ExperimentSpec(net, "D", "zero", solver=lambda: "qpoases")  # lambdas do not pickle
+    outcomes = sweep.run_all([bad], tmp_path, jobs=2, quiet=True)
+    assert len(outcomes) == 1 and outcomes[0].result is None
+    rec = outcomes[0].record
+    assert rec["status"] == "failed" and rec["reason"].startswith("worker process failed")
