@@ -31,6 +31,9 @@ DEFAULT_CLARABEL = {
     # Chordal decomposition splits the big LMI into cliques whose recombination
     # loses accuracy on this kind of problem; the full cone is small enough.
     "chordal_decomposition_enable": False,
+    # faer's factorization proved more robust than qdldl (which "auto" picks for small
+    # problems): qdldl stalled into NumericalError on badly scaled random designs
+    "direct_solve_method": "faer",
     "max_iter": 300,
     "tol_gap_abs": 1e-10,
     "tol_gap_rel": 1e-10,

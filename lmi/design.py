@@ -18,7 +18,14 @@ __all__ = ["TerminalDesign", "design_terminal"]
 
 #: largest relative enlargement of S accepted as a repair (log det S moves by n * this)
 MAX_REPAIR = 1e-6
-_BACKOFFS = (0.0, 0.0, 1e-8, 1e-6)
+#: (back-off, Clarabel settings) of the successive solves; after a solve that returned
+#: an uncertifiable answer the coordinates are also re-whitened from that answer
+_LADDER = (
+    (0.0, {}),
+    (0.0, {"equilibrate_enable": False}),
+    (1e-8, {"static_regularization_constant": 1e-7}),
+    (1e-6, {"direct_solve_method": "qdldl", "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9}),
+)
 _CONVERGED = ("optimal", "optimal_inaccurate")
 _INFEASIBLE = ("infeasible", "infeasible_inaccurate")
 _UNBOUNDED = ("unbounded", "unbounded_inaccurate")
@@ -220,11 +227,12 @@ def design_terminal(
     else:
         T, W = whitening(np.linalg.inv(ref[0]), ref[1], prob.state_sizes, prob.input_sizes)
     last_cert, statuses = None, []
-    for backoff in _BACKOFFS:
-        raw = solve_scaled(prob, T, W, backoff, solver_options)
+    for backoff, settings in _LADDER:
+        raw = solve_scaled(prob, T, W, backoff, {**settings, **(solver_options or {})})
         info = {"status": raw.status, "compile_time": raw.compile_time,
                 "solve_time": raw.solve_time, "iterations": raw.iterations,
-                "backoff": backoff, "state_transform": T, "input_transform": W}
+                "backoff": backoff, "settings": settings,
+                "state_transform": T, "input_transform": W}
         attempts.append(info)
         statuses.append(raw.status)
         if raw.status in _UNBOUNDED:
