@@ -187,31 +187,52 @@ def bench_variant(net, model, plant, terminal: str, design, steps: int | None) -
 
 
 # ----------------------------------------------------------------------------- sweep
+_SWEEP_WRAPPER = """
+import runpy, sys
+from pathlib import Path
+sys.argv = ["experiments.sweep"] + sys.argv[1:]
+code = 0
+try:
+    runpy.run_module("experiments.sweep", run_name="__main__", alter_sys=True)
+except SystemExit as exc:
+    code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+finally:
+    hwm = [l for l in Path("/proc/self/status").read_text().splitlines() if l.startswith("VmHWM:")]
+    sys.stderr.write("PNSMPC_VMHWM_KB " + (hwm[0].split()[1] if hwm else "-1") + "\\n")
+sys.exit(code)
+"""
+
+
 def run_sweep(timeout: float) -> dict:
-    """The default sweep in a subprocess: wall time, exit code, peak RSS of its largest process."""
+    """The default sweep in a subprocess: wall time, exit code and peak RSS.
+
+    Peak RSS is the sweep process's ``VmHWM`` (Linux; read at its exit by a small
+    ``runpy`` wrapper): ``getrusage(RUSAGE_CHILDREN)`` would report at least this
+    process's own size, which a child inherits across exec. With ``--jobs 1`` (the
+    default) the sweep is that one process.
+    """
+    command = "python -m experiments.sweep --no-plots --quiet --out TMP"
     with tempfile.TemporaryDirectory(prefix="pnsmpc_sweep_") as tmp:
-        cmd = [sys.executable, "-m", "experiments.sweep", "--no-plots", "--quiet", "--out", tmp]
-        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+        cmd = [sys.executable, "-c", _SWEEP_WRAPPER, "--no-plots", "--quiet", "--out", tmp]
         t = time.perf_counter()
         try:
             proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
         except subprocess.TimeoutExpired:
-            return {"command": "python -m experiments.sweep --no-plots --quiet --out TMP",
-                    "skipped": f"skipped: too slow (>{timeout:g} s)"}
+            return {"command": command, "skipped": f"skipped: too slow (>{timeout:g} s)"}
         wall = time.perf_counter() - t
-        after = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-        n_ok = None
+        n_ok = n_all = None
         try:
             recs = json.loads((Path(tmp) / "results.json").read_text())
             recs = recs if isinstance(recs, list) else recs.get("records", recs.get("experiments", []))
             n_ok = sum(1 for r in recs if str(r.get("status", "")).startswith("ok"))
             n_all = len(recs)
         except Exception:
-            n_all = None
-    out = {"command": "python -m experiments.sweep --no-plots --quiet --out TMP", "wall_time_s": wall,
-           "exit_code": proc.returncode, "experiments": n_all, "experiments_ok": n_ok,
-           "peak_rss_mb": after / 1024.0 if after > before else None,
-           "peak_rss_note": "RUSAGE_CHILDREN ru_maxrss: the largest single process of the sweep's tree"}
+            pass
+    hwm = [ln for ln in proc.stderr.splitlines() if ln.startswith("PNSMPC_VMHWM_KB")]
+    kb = int(hwm[-1].split()[1]) if hwm else -1
+    out = {"command": command, "wall_time_s": wall, "exit_code": proc.returncode, "experiments": n_all,
+           "experiments_ok": n_ok, "peak_rss_mb": kb / 1024.0 if kb > 0 else None,
+           "peak_rss_note": "VmHWM of the sweep process (jobs=1)"}
     if proc.returncode not in (0, 1):
         out["stderr_tail"] = proc.stderr.strip().splitlines()[-3:]
     return out

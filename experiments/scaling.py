@@ -48,8 +48,24 @@ LOOP_BUDGET = 45.0
 SCALING_TSIM = 40
 
 
-def _peak_rss_mb() -> float:
+def _getrusage_peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
+
+
+def _peak_rss_mb() -> float:
+    """Peak resident set size of this process in MB.
+
+    Linux ``VmHWM`` of ``/proc/self/status`` when available: ``getrusage`` keeps, across
+    ``exec``, the high-water mark of the process that forked us (a child of a 200 MB
+    parent reports >= 200 MB), so it overstates small children; elsewhere ``getrusage``.
+    """
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        pass
+    return _getrusage_peak_mb()
 
 
 def step_stats(times: Sequence[float]) -> dict:
@@ -71,7 +87,7 @@ def _silence_native_stdout():
     return os.fdopen(real, "w")
 
 
-def run_case(spec: dict) -> dict:
+def run_case(spec: dict, emit=None) -> dict:
     """Run one case in this process (the child). ``spec`` keys: M, topology, scheme, case, seed, Tsim, budget."""
     from pnsmpc import continuous_model, discretize
     from pnsmpc.synthetic import synthetic_network
@@ -87,13 +103,18 @@ def run_case(spec: dict) -> dict:
     if kind == "lmi":
         out.update(_run_lmi(net, model))
     else:
-        out.update(_run_mpc(net, model, kind, solver, float(spec["budget"])))
+        def partial(res):
+            if emit is not None:
+                emit({**out, **res, "peak_rss_mb": _peak_rss_mb(), "peak_rss_getrusage_mb": _getrusage_peak_mb(),
+                      "rss_after_imports_mb": rss0, "partial": True})
+        out.update(_run_mpc(net, model, kind, solver, float(spec["budget"]), partial))
     out["peak_rss_mb"] = _peak_rss_mb()
+    out["peak_rss_getrusage_mb"] = _getrusage_peak_mb()
     out["rss_after_imports_mb"] = rss0
     return out
 
 
-def _run_mpc(net, model, kind: str, solver: str, budget: float) -> dict:
+def _run_mpc(net, model, kind: str, solver: str, budget: float, partial=None) -> dict:
     """Closed loop with one controller; for ``condensed`` also the bare QP of each plugin.
 
     ``condensed:<s1>+<s2>...``: one :class:`CentralizedMpc` (qpOASES, as shipped: active-set
@@ -137,7 +158,22 @@ def _run_mpc(net, model, kind: str, solver: str, budget: float) -> dict:
     bare_fail = {k: 0 for k in bare}
     bare_du = {k: 0.0 for k in bare}
     loop_budget = max(2.0, min(LOOP_BUDGET, 0.8 * budget - build - sum(v[1] for v in bare.values())))
-    t_loop = time.perf_counter()
+
+    def result() -> dict:
+        res = {"build_time": build, "step": step_stats(times), "step_cpu": step_stats(cpu), "steps": len(times),
+               "Tsim": net.Tsim, "statuses": statuses, **size}
+        if len(times) < net.Tsim:
+            res["note"] = f"loop stopped after {len(times)} of {net.Tsim} steps (budget)"
+        if hasattr(ctrl, "path_counts"):
+            res["paths"] = {k: v for k, v in ctrl.path_counts.items() if v}
+        if bare:
+            res["bare_qp"] = {name: {"setup_time": bare[name][1], "step": step_stats(bare_times[name]),
+                                     "step_cpu": step_stats(bare_cpu[name]),
+                                     "failures": bare_fail[name], "max_input_difference": bare_du[name]}
+                              for name in bare}
+        return res
+
+    t_loop = last_emit = time.perf_counter()
     for k in range(net.Tsim):
         t, c = time.perf_counter(), time.process_time()
         st = ctrl.step(x, loads[k])
@@ -155,21 +191,13 @@ def _run_mpc(net, model, kind: str, solver: str, budget: float) -> dict:
             else:
                 bare_fail[name] += 1
         x = plant.step(x, st.u, loads[k])
-        if time.perf_counter() - t_loop > loop_budget and k + 1 < net.Tsim:
+        now = time.perf_counter()
+        if partial is not None and now - last_emit > 2.0:
+            partial(result())
+            last_emit = now
+        if now - t_loop > loop_budget and k + 1 < net.Tsim:
             break
-    res = {"build_time": build, "step": step_stats(times), "step_cpu": step_stats(cpu), "steps": len(times),
-           "Tsim": net.Tsim,
-           "statuses": statuses, **size}
-    if len(times) < net.Tsim:
-        res["note"] = f"loop stopped after {len(times)} of {net.Tsim} steps (budget)"
-    if hasattr(ctrl, "path_counts"):
-        res["paths"] = {k: v for k, v in ctrl.path_counts.items() if v}
-    if bare:
-        res["bare_qp"] = {name: {"setup_time": bare[name][1], "step": step_stats(bare_times[name]),
-                                 "step_cpu": step_stats(bare_cpu[name]),
-                                 "failures": bare_fail[name], "max_input_difference": bare_du[name]}
-                          for name in bare}
-    return res
+    return result()
 
 
 def _run_lmi(net, model) -> dict:
@@ -199,8 +227,17 @@ def run_in_child(spec: dict, timeout: float) -> dict:
     t = time.perf_counter()
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env, cwd=root)
-    except subprocess.TimeoutExpired:
-        return {"skipped": f"skipped: too slow (>{timeout:g} s)", "wall_time": time.perf_counter() - t}
+    except subprocess.TimeoutExpired as exc:
+        wall = time.perf_counter() - t
+        text = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+        lines = [ln for ln in text.splitlines() if ln.startswith("{") and ln.endswith("}")]
+        if lines:  # the child reported partial results before it was killed
+            res = json.loads(lines[-1])
+            res["killed"] = f"killed at the case budget ({timeout:g} s); figures up to then"
+            res["note"] = f"{res.get('steps', '?')} of {res.get('Tsim', '?')} steps before the {timeout:g} s budget"
+            res["child_wall_time"] = wall
+            return res
+        return {"skipped": f"skipped: too slow (>{timeout:g} s)", "wall_time": wall}
     wall = time.perf_counter() - t
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
     if proc.returncode != 0 or not lines:
@@ -281,7 +318,7 @@ def run_scaling(sizes: Sequence[int] = DEFAULT_SIZES, topologies: Sequence[str] 
                         spec = {"M": M, "topology": topology, "scheme": scheme, "case": case, "seed": seed,
                                 "Tsim": Tsim, "budget": budget}
                         rec.update(run_in_child(spec, timeout=budget))
-                        if "skipped" in rec:
+                        if "skipped" in rec or "killed" in rec:
                             too_slow[key] = M
                     for r in expand_record(rec):
                         records.append(r)
@@ -387,9 +424,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.child:
         writer = _silence_native_stdout()
-        res = run_case(json.loads(args.child))
-        writer.write(json.dumps(res) + "\n")
-        writer.flush()
+
+        def emit(res):
+            writer.write(json.dumps(res) + "\n")
+            writer.flush()
+
+        emit(run_case(json.loads(args.child), emit))
         return 0
     if any(M < 2 for M in args.sizes):
         ap.error("--sizes: expected integers >= 2")
