@@ -94,11 +94,12 @@ def plot_scenario(network: Network, results: Sequence[SimulationResult], path: P
     axes[2, 0].legend(fontsize=7, loc="best")
     scheme = results[0].scheme if results else ""
     fig.suptitle(f"{network.name}, discretization {scheme} (red lines: load steps)")
-    fig.tight_layout()
+    # fixed margins: tight_layout costs about as much as drawing the whole figure
+    fig.subplots_adjust(left=0.25 / M + 0.03, right=0.99, bottom=0.07, top=0.92, wspace=0.35, hspace=0.12)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
-        fig.savefig(tmp, dpi=110, format="png")
+        fig.savefig(tmp, dpi=100, format="png")
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

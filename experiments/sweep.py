@@ -27,7 +27,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from experiments.report import console_text, write_reports
@@ -166,8 +166,55 @@ def _save(outcome: ExperimentOutcome, spec: ExperimentSpec, out: Path) -> None:
         save_mat(outcome.result, target)
 
 
-def run_all(specs: Sequence[ExperimentSpec], out: Path, jobs: int, quiet: bool) -> list[ExperimentOutcome]:
+class _Plots:
+    """Draws one PNG per (network, discretization) as soon as all its experiments are done."""
+
+    def __init__(self, specs: Sequence[ExperimentSpec], out: Path, enabled: bool, pool: Executor | None) -> None:
+        self.out, self.enabled, self.pool = out, enabled, pool
+        self.pending: dict[tuple[str, str], int] = {}
+        for spec in specs:
+            key = (spec.network.name, spec.discretization)
+            self.pending[key] = self.pending.get(key, 0) + 1
+        self.done: dict[tuple[str, str], list[tuple[int, ExperimentSpec, ExperimentOutcome]]] = {}
+        self.futures: list[Future] = []
+
+    def add(self, k: int, spec: ExperimentSpec, outcome: ExperimentOutcome) -> None:
+        key = (spec.network.name, spec.discretization)
+        self.done.setdefault(key, []).append((k, spec, outcome))
+        self.pending[key] -= 1
+        if not self.enabled or self.pending[key]:
+            return
+        results = [o.result for _, _, o in sorted(self.done[key], key=lambda t: t[0]) if o.result is not None]
+        if not results:
+            return
+        from experiments.plots import plot_scenario  # matplotlib only when plotting
+
+        args = (spec.network, results, self.out / key[0] / f"{key[1]}.png")
+        if self.pool is None:
+            plot_scenario(*args)
+        else:
+            self.futures.append(self.pool.submit(plot_scenario, *args))
+
+    def wait(self) -> None:
+        for fut in self.futures:
+            fut.result()  # a plot that cannot be written raises here (OSError)
+
+
+def run_all(specs: Sequence[ExperimentSpec], out: Path, jobs: int, quiet: bool,
+            plots: bool = False) -> list[ExperimentOutcome]:
     """Run the experiments (in ``jobs`` processes), saving each ``dataSim.mat`` as it finishes.
+
+    Parameters
+    ----------
+    specs : sequence of ExperimentSpec
+    out : Path
+        Existing output folder.
+    jobs : int
+        1 runs everything in this process; more uses a spawn-based process pool.
+    quiet : bool
+        No progress line per finished experiment (on stderr).
+    plots : bool
+        Also draw ``<network>/<discretization>.png`` (in the pool when ``jobs > 1``).
 
     Returns
     -------
@@ -176,18 +223,21 @@ def run_all(specs: Sequence[ExperimentSpec], out: Path, jobs: int, quiet: bool) 
     """
     outcomes: list[ExperimentOutcome | None] = [None] * len(specs)
 
-    def finish(k: int, outcome: ExperimentOutcome, done: int) -> None:
+    def finish(k: int, outcome: ExperimentOutcome, done: int, drawer: _Plots) -> None:
         outcomes[k] = outcome
         _save(outcome, specs[k], out)
         if not quiet:
             _progress(done, len(specs), outcome)
+        drawer.add(k, specs[k], outcome)
 
     if jobs == 1:
+        drawer = _Plots(specs, out, plots, None)
         for k, spec in enumerate(specs):
-            finish(k, run_experiment(spec), k + 1)
+            finish(k, run_experiment(spec), k + 1, drawer)
     else:
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=min(jobs, len(specs)), mp_context=ctx) as pool:
+            drawer = _Plots(specs, out, plots, pool)
             # longest first (LMI designs, bigger networks) for a better balance; order of results is fixed
             order = sorted(range(len(specs)), key=lambda k: (_COST[specs[k].mpc], -specs[k].network.n_states, k))
             futures = {pool.submit(run_experiment, specs[k]): k for k in order}
@@ -198,23 +248,12 @@ def run_all(specs: Sequence[ExperimentSpec], out: Path, jobs: int, quiet: bool) 
                         outcome = fut.result()
                     except Exception as exc:  # e.g. a worker killed by a crash in native code
                         outcome = failed_outcome(specs[k], f"worker process failed ({type(exc).__name__}: {exc})")
-                    finish(k, outcome, done)
+                    finish(k, outcome, done, drawer)
+                drawer.wait()
             except BaseException:
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise
     return [o for o in outcomes if o is not None]
-
-
-def _plots(specs: Sequence[ExperimentSpec], outcomes: Sequence[ExperimentOutcome], out: Path) -> None:
-    from experiments.plots import plot_scenario
-
-    groups: dict[tuple[str, str], tuple] = {}
-    for spec, outcome in zip(specs, outcomes):
-        if outcome.result is not None:
-            net, results = groups.setdefault((spec.network.name, spec.discretization), (spec.network, []))
-            results.append(outcome.result)
-    for (name, disc), (net, results) in groups.items():
-        plot_scenario(net, results, out / name / f"{disc}.png")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -228,11 +267,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     start = time.perf_counter()
     try:
         out.mkdir(parents=True, exist_ok=True)
-        outcomes = run_all(specs, out, args.jobs, args.quiet)
+        outcomes = run_all(specs, out, args.jobs, args.quiet, plots=not args.no_plots)
         records = [o.record for o in outcomes]
-        write_reports(records, out, {"experiments_wall_time": time.perf_counter() - start, "jobs": args.jobs})
-        if not args.no_plots:
-            _plots(specs, outcomes, out)
+        write_reports(records, out, {"wall_time": time.perf_counter() - start, "jobs": args.jobs,
+                                     "plots": not args.no_plots})
     except KeyboardInterrupt:
         print("python -m experiments.sweep: interrupted", file=sys.stderr)
         return 130

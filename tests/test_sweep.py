@@ -178,8 +178,9 @@ def test_small_network_rerun_and_jobs_identical(small_net, tmp_path, capsys):
     runs = []
     for k, jobs in enumerate((1, 1, 2)):
         out = tmp_path / f"run{k}"
+        plots = [] if k == 2 else ["--no-plots"]  # the pool also draws the plots
         rc, _, _ = run_main(["--network", str(small_net), "--jobs", str(jobs), "--out", str(out),
-                             "--no-plots", "--quiet"], capsys)
+                             "--quiet"] + plots, capsys)
         assert rc == 0
         runs.append(json.loads((out / "results.json").read_text()))
     recs = runs[0]["experiments"]
@@ -189,6 +190,9 @@ def test_small_network_rerun_and_jobs_identical(small_net, tmp_path, capsys):
     assert all(r["design"]["certified"] for r in recs if r["mpc"] != "zero")
     assert values(runs[0]) == values(runs[1]) == values(runs[2])
     assert (tmp_path / "run0" / "twoarea" / "Dss_MPCdiag" / "dataSim.mat").exists()
+    assert not (tmp_path / "run0" / "twoarea" / "D.png").exists()
+    for disc in ("D", "Dss"):
+        assert (tmp_path / "run2" / "twoarea" / f"{disc}.png").read_bytes()[:4] == b"\x89PNG"
     assert "paper" not in (tmp_path / "run0" / "tables.md").read_text().split("## eta")[1]
 
 
