@@ -111,7 +111,8 @@ def _design(spec: ExperimentSpec, model: Any) -> tuple[Any, dict[str, Any]]:
         warnings.simplefilter("always")
         design = design_terminal_ingredients(model.A, model.B, net.Q_matrix(), net.R_matrix(),
                                              net.theta_max, net.u_max, spec.mpc)
-    return design, {"warnings": sorted({str(w.message) for w in caught}),"design_time": time.perf_counter() - start,
+    return design, {"warnings": sorted({str(w.message) for w in caught}),
+                    "design_time": time.perf_counter() - start,
                     "lmi_compile_time": float(design.compile_time),
                     "lmi_solve_time": float(design.solve_time)}
 

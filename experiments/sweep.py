@@ -136,7 +136,8 @@ def resolve(args: argparse.Namespace) -> tuple[list[ExperimentSpec], Path]:
     UsageError
         On any unknown name, bad network file, bad solver, bad ``--jobs`` or unwritable ``--out``.
     """
-    discs = _pick(args.discretization, DISCRETIZATION_NAMES, "discretization", {d.lower(): d for d in DISCRETIZATION_NAMES})
+    discs = _pick(args.discretization, DISCRETIZATION_NAMES, "discretization",
+                  {d.lower(): d for d in DISCRETIZATION_NAMES})
     mpcs = _pick(args.mpc, MPC_NAMES, "MPC", {m: m for m in MPC_NAMES} | {f"mpc{m}": m for m in MPC_NAMES})
     nets, builtin = _networks(args)
     solver = _check_solver(args.solver)
@@ -153,8 +154,8 @@ def _progress(done: int, total: int, outcome: ExperimentOutcome) -> None:
     key = f"{rec['scenario']}/{rec['discretization']}_MPC{rec['mpc']}"
     vals = "" if rec["eta"] is None else f"eta={rec['eta']:.6f} phi={rec['phi']:.6f}"
     extra = f"  ({rec['reason']})" if rec["status"] != "ok" else ""
-    print(f"[{done:>2}/{total}] {key:<24} {rec['status']:<8} {vals}  {rec['timings'].get('wall_time', 0.0):.2f} s{extra}",
-          file=sys.stderr, flush=True)
+    wall = rec["timings"].get("wall_time", 0.0)
+    print(f"[{done:>2}/{total}] {key:<24} {rec['status']:<8} {vals}  {wall:.2f} s{extra}", file=sys.stderr, flush=True)
 
 
 def _save(outcome: ExperimentOutcome, spec: ExperimentSpec, out: Path) -> None:

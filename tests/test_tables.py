@@ -27,7 +27,8 @@ from pnsmpc import continuous_model, discretize, load_mat, load_scenario, simula
 
 pytest.importorskip("pnsmpc.terminal", reason="the terminal design glue (pnsmpc.terminal) has not landed")
 
-KEYS = [(s, d, m) for s in ("scenario1", "scenario2", "scenario3") for d in ("D", "Dss") for m in ("full", "diag", "zero")]
+KEYS = [(s, d, m) for s in ("scenario1", "scenario2", "scenario3") for d in ("D", "Dss")
+        for m in ("full", "diag", "zero")]
 
 
 def ref_key(key: tuple[str, str, str]) -> str:
