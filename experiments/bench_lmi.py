@@ -29,12 +29,13 @@ def _one(A, B, Q, R, theta_max, u_max, structure, input_margin, method) -> dict:
     if structure == "diag":
         kw = {"structure": "block", "partition": (np.full(M, 4), np.ones(M, dtype=int))}
     margin = np.zeros(M) if input_margin is None else np.asarray(input_margin, float)
-    tic = time.perf_counter()
+    tic, cpu = time.perf_counter(), time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         d = design_terminal(A, B, Q, R, state_bound=state_bound,
                             input_bound=np.asarray(u_max, float) - margin, method=method, **kw)
-    return {"wall_time": time.perf_counter() - tic, "compile_time": d.compile_time,
+    return {"wall_time": time.perf_counter() - tic, "cpu_time": time.process_time() - cpu,
+            "compile_time": d.compile_time,
             "solve_time": d.solve_time, "status": d.status, "method": d.extras["method"],
             "solves": len(d.extras["attempts"]), "logdet": d.extras["logdet_S"],
             "lyapunov_residual": d.certificate.lyapunov_residual}
@@ -54,7 +55,8 @@ def bench_lmi_designs(cases: list[dict], method: str = "auto") -> list[dict]:
     Returns
     -------
     list of dict
-        Per case: scenario, disc, structure, compile_time, solve_time, wall_time, status,
+        Per case: scenario, disc, structure, compile_time, solve_time, wall_time,
+        cpu_time (process CPU seconds, all threads), status,
         method, solves, logdet, lyapunov_residual (or status "failed: ...").
     """
     rows = []
@@ -90,13 +92,16 @@ def _npz_cases() -> list[tuple[dict, float]]:
 
 
 if __name__ == "__main__":
+    import os
+
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     pairs = _npz_cases()
     cases = [c for c, _ in pairs]
     refs = {(c["scenario"], c["disc"], c["structure"]): r for c, r in pairs}
     full_only = [c for c in cases if c["structure"] == "full"]
     rows = bench_lmi_designs(cases) + bench_lmi_designs(full_only, method="sdp")
     print(f"{'scenario':10s} {'disc':4s} {'struct':6s} {'method':8s} {'n':>2s} {'compile':>8s} "
-          f"{'solve':>7s} {'wall':>7s} {'logdet':>12s} {'diff_ref':>9s} {'lyap_res':>9s} status")
+          f"{'solve':>7s} {'wall':>7s} {'cpu':>7s} {'logdet':>12s} {'diff_ref':>9s} {'lyap_res':>9s} status")
     for r in rows:
         ref = refs[(r["scenario"], r["disc"], r["structure"])]
         if "logdet" not in r:
@@ -104,5 +109,5 @@ if __name__ == "__main__":
             continue
         print(f"{r['scenario']:10s} {r['disc']:4s} {r['structure']:6s} {r['method']:8s} "
               f"{r['solves']:2d} {r['compile_time']:8.3f} {r['solve_time']:7.3f} "
-              f"{r['wall_time']:7.3f} {r['logdet']:12.6f} {r['logdet'] - ref:9.1e} "
+              f"{r['wall_time']:7.3f} {r['cpu_time']:7.3f} {r['logdet']:12.6f} {r['logdet'] - ref:9.1e} "
               f"{r['lyapunov_residual']:9.1e} {r['status']}")

@@ -9,21 +9,39 @@ maximizing the volume of {x : x' S x <= 1} subject to the state constraints hold
 it and u = K x satisfying the input constraints on it. ``structure="block"`` restricts
 S and K to be block-diagonal for a partition (state and input block sizes).
 
-Method: the convex form E = S^-1, Y = K E (Schur complements, maximize log det E),
-solved with cvxpy + Clarabel in coordinates rescaled by powers of two chosen from the
-Riccati solution (:mod:`lmi.scaling`), with Clarabel's chordal decomposition disabled
-and tight tolerances. Every solve is checked by eigenvalues in the original
-coordinates (:mod:`lmi.certificate`); a small failure is repaired by enlarging S by a
-factor 1 + delta (delta <= 1e-6, computed from a generalized eigenvalue) and
-re-verified, else the problem is re-solved with a rescaling from the solution and then
-with a small back-off; a design is never returned without a passed certificate.
+Method
+------
+* Convex form E = S^-1, Y = K E, maximize log det E (cvxpy + Clarabel), written as small
+  PSD cones: a main LMI [E - V - U, (AE+BY)'; AE+BY, E] >= 0 with V >= E Q E and
+  U >= Y'RY (per block when Q, R are conformal with the partition), log det per block,
+  |g'Kx| <= 1 as [X, GY; (GY)', E] >= 0, X_jj <= 1 (:mod:`lmi._sdp`). Block structure is
+  imposed by sparse linear maps built with numpy (no per-entry Python loops).
+* Change of coordinates x = T z, u = W v with T, W block-diagonal Cholesky factors that
+  whiten a reference ellipsoid (first the Riccati solution, then a previous solve), see
+  :mod:`lmi.scaling`. A unit-diagonal (diagonal) scaling was not enough: residuals of
+  1e-8..1e-7 relative on the benchmark, amplified by cond(E_z).
+* Clarabel with chordal decomposition off, faer factorization, tolerances 1e-10.
+* Every answer is certified by eigenvalues in the original coordinates
+  (:mod:`lmi.certificate`); a narrow failure is repaired by enlarging S (scaling or a
+  Lyapunov shift, log det change <= 1e-6 per state, :mod:`lmi.repair`) and re-verified;
+  otherwise it is re-solved (re-whitened, other Clarabel settings, then a small
+  back-off). It is never returned unverified: :class:`LmiNumericalError` instead.
+  Infeasibility (not stabilizable, impossible bounds, or a phase-I SDP showing no
+  structured S, K exist) raises :class:`LmiInfeasibleError`.
+* Full structure, ``method="auto"``: every feasible S satisfies S >= P (P the Riccati
+  solution), so when (P, K_lqr) satisfies the constraints it is the unique optimum and
+  is returned (certified) without an SDP.
 
-Finding on the HYCON2 PNS benchmark (Riverso & Ferrari-Trecate 2012): the benchmark's
-MPCfull S is the solution of the discrete Riccati equation for (A, B, Q, R) to ~1e-8
-relative, i.e. the unconstrained optimum of the full design; at it the constraints
-|dtheta_i| <= 0.1 and |K_i x| <= u_max_i - max|dP_L,i| are inactive (see
-``pnsmpc.terminal``), so the state and input constraints, with any input margin up to
-the largest load, reproduce both the MPCfull and MPCdiag S (log det to ~1e-7).
+Finding on the HYCON2 PNS benchmark (Riverso & Ferrari-Trecate 2012)
+--------------------------------------------------------------------
+The benchmark's MPCfull S equals the discrete Riccati solution of (A, B, Q, R) to about
+1e-8 relative (all six scenario/discretization pairs): it is the unconstrained optimum,
+so its design constraints were inactive. With |dtheta_i| <= 0.1 and |(K x)_i| <=
+u_max_i - max_k |dP_L,i(k)| the constraints stay inactive (on the optimal ellipsoids
+max |dtheta_i| <= 0.04, relative input margins >= 0.33) and this design reproduces the
+stored S: log det differences <= 1.1e-7 (full) and <= 1.0e-5 (block, 4 states and 1
+input per area) in absolute value. Any input margin between 0 and that maximal load
+gives the same S; the data cannot tell which one the benchmark used.
 """
 
 from .certificate import Certificate, certify

@@ -2,17 +2,20 @@
 
 In coordinates x = T z, u = W v (see :mod:`lmi.scaling`) the problem is::
 
-    maximize    log det E
-    subject to  [ E          (A E + B Y)'  (Cq E)'  (Cr Y)' ]
-                [ A E + B Y   E            0        0       ]  >= 0
-                [ Cq E        0            I        0       ]
-                [ Cr Y        0            0        I       ]
+    maximize    sum_k log det E_kk                      (log det E; E block-diagonal)
+    subject to  [ E - V - U    (A E + B Y)' ]
+                [ A E + B Y    E            ]  >= 0      (main LMI, size 2n)
+                [ V_k  (Cq_k E_kk)' ; Cq_k E_kk  I ] >= 0  (V >= E Q E, per Q-block)
+                [ U_k  (Cr_k Y_k)'  ; Cr_k Y_k   I ] >= 0  (U >= Y' R Y, per R-block)
                 h_i' E h_i <= 1 - backoff                 (state rows, bound 1)
                 [ X  G Y ; (G Y)'  E ] >= 0,  X_jj <= 1 - backoff   (input rows)
 
-with Cq'Cq = Q + backoff * I and Cr'Cr = R. The first LMI is the Schur complement of
-(A+BK)'S(A+BK) - S <= -Q - K'RK multiplied by E on both sides; the input LMI says
-(G K E K' G')_jj <= 1, i.e. |g_j' K x| <= 1 on {x' S x <= 1}.
+with Cq'Cq = Q + backoff I and Cr'Cr = R. Together the first three say
+E - E Q E - Y'RY - (AE+BY)' E^-1 (AE+BY) >= 0, i.e. (A+BK)'S(A+BK) - S <= -Q - K'RK
+multiplied by E on both sides; the input LMI says (G K E K' G')_jj <= 1, i.e.
+|g_j' K x| <= 1 on {x' S x <= 1}. V, U and the input cones are per block when Q, R
+and G are conformal with the partition. Clarabel's KKT carries a dense block per PSD
+cone, so several small cones cost far less than the textbook single (3n+m) LMI.
 """
 
 from __future__ import annotations

@@ -6,18 +6,17 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg as sla
+from numpy.typing import ArrayLike
 
 from ._sdp import solve_scaled, structured_stability_margin
-from ._validate import Problem, validate
-from .certificate import LYAPUNOV_TOL, Certificate, certify, inverse_blocks
+from ._validate import validate
+from .certificate import LYAPUNOV_TOL, Certificate, inverse_blocks
 from .errors import LmiInfeasibleError, LmiInputError, LmiNumericalError
+from .repair import certify_repaired
 from .scaling import riccati_reference, whitening
 
 __all__ = ["TerminalDesign", "design_terminal"]
 
-#: largest relative enlargement of S accepted as a repair (log det S moves by n * this)
-MAX_REPAIR = 1e-6
 #: (back-off, Clarabel settings) of the successive solves; after a solve that returned
 #: an uncertifiable answer the coordinates are also re-whitened from that answer
 _LADDER = (
@@ -52,7 +51,7 @@ class TerminalDesign:
     certificate : Certificate
         The passed a-posteriori check.
     extras : dict
-        ``logdet_S``, ``repair`` (relative enlargement of S applied), ``method``
+        ``logdet_S``, ``repair`` (kind and log det change of the repair), ``method``
         ("riccati" or "sdp"), ``attempts`` (per-solve status, times, transforms,
         backoff, certificate failures).
     """
@@ -80,51 +79,6 @@ def _check_stabilizable(A: np.ndarray, B: np.ndarray) -> None:
                 )
 
 
-def _repair_step(prob: Problem, S: np.ndarray, K: np.ndarray, cert: Certificate) -> float:
-    """Smallest relative enlargement delta of S (S -> (1+delta) S) fixing cert, or inf.
-
-    (1+d)S gives M' = (1+d) M - d N with N = Q + K'RK, so M' <= 0 iff d/(1+d) >= mu,
-    mu = lambda_max(M, N); enlarging S also shrinks the ellipsoid (margins grow).
-    """
-    need = 0.0
-    if cert.lyapunov_max_eig > 0:
-        N = prob.Q + K.T @ prob.R @ K
-        N = 0.5 * (N + N.T)
-        if np.linalg.eigvalsh(N)[0] <= 1e-12 * np.abs(N).max():
-            return np.inf
-        Acl = prob.A + prob.B @ K
-        M = Acl.T @ S @ Acl - S + N
-        mu = float(sla.eigh(0.5 * (M + M.T), N, eigvals_only=True)[-1])
-        target = 2.0 * mu + 1e-14
-        if target >= 1.0:
-            return np.inf
-        need = target / (1.0 - target)
-    worst = np.concatenate([1.0 - cert.state_margins, 1.0 - cert.input_margins])
-    if worst.size:
-        w = float(np.max(worst)) ** 2
-        if not np.isfinite(w):
-            return np.inf
-        need = max(need, (w - 1.0) * (1.0 + 1e-9) + 1e-15 if w > 1.0 else 0.0)
-    return need
-
-
-def _certify_repaired(prob: Problem, E: np.ndarray, K: np.ndarray, tol: float):
-    """Certificate of (E^-1, K), after a small enlargement of S when that fixes it."""
-    S = inverse_blocks(0.5 * (E + E.T), prob.state_sizes)
-    cert = certify(prob.A, prob.B, prob.Q, prob.R, S, K, prob.H, prob.G, 1.0, tol)
-    repair = 0.0
-    if np.isfinite(cert.min_eig_S) and cert.min_eig_S > 0 and (
-        not cert.passed or cert.lyapunov_max_eig > 0
-    ):
-        step = _repair_step(prob, S, K, cert)
-        if step <= MAX_REPAIR:
-            S2 = S * (1.0 + step)
-            cert2 = certify(prob.A, prob.B, prob.Q, prob.R, S2, K, prob.H, prob.G, 1.0, tol)
-            if cert2.passed:
-                S, cert, repair = S2, cert2, step
-    return S, cert, repair
-
-
 def _result(S, K, status, attempts, cert, repair, method) -> TerminalDesign:
     return TerminalDesign(
         S=S, K=K, level=1.0, status=status,
@@ -137,17 +91,17 @@ def _result(S, K, status, attempts, cert, repair, method) -> TerminalDesign:
 
 
 def design_terminal(
-    A,
-    B,
-    Q,
-    R,
+    A: ArrayLike,
+    B: ArrayLike,
+    Q: ArrayLike,
+    R: ArrayLike,
     *,
-    state_constraints=None,
-    input_constraints=None,
-    state_bound=None,
-    input_bound=None,
+    state_constraints: tuple[ArrayLike, ArrayLike] | None = None,
+    input_constraints: tuple[ArrayLike, ArrayLike] | None = None,
+    state_bound: ArrayLike | None = None,
+    input_bound: ArrayLike | None = None,
     structure: str = "full",
-    partition=None,
+    partition: tuple[ArrayLike, ArrayLike] | None = None,
     solver_options: dict | None = None,
     tol: float = LYAPUNOV_TOL,
     method: str = "auto",
@@ -214,7 +168,7 @@ def design_terminal(
     tic = time.perf_counter()
     ref = riccati_reference(prob.A, prob.B, prob.Q, prob.R)
     if method == "auto" and prob.structure == "full" and ref is not None and ref[2] == 0:
-        S, cert, repair = _certify_repaired(prob, np.linalg.inv(ref[0]), ref[1], tol)
+        S, cert, repair = certify_repaired(prob, np.linalg.inv(ref[0]), ref[1], tol)
         info = {"status": "riccati", "compile_time": 0.0,
                 "solve_time": time.perf_counter() - tic, "iterations": None,
                 "backoff": 0.0, "certificate_passed": cert.passed,
@@ -243,7 +197,7 @@ def design_terminal(
         if raw.E is None or raw.status not in _CONVERGED:
             continue  # a non-converged iterate may be feasible but is not the optimum
         try:
-            S, cert, repair = _certify_repaired(prob, raw.E, raw.K, tol)
+            S, cert, repair = certify_repaired(prob, raw.E, raw.K, tol)
         except np.linalg.LinAlgError as exc:
             info["error"] = f"certificate failed: {exc}"
             continue

@@ -258,3 +258,20 @@ def test_certificate_detects_bad_design():
     assert not bad.passed and any("Lyapunov" in f for f in bad.failures)
     wide = lmi.certify(A, B, Q, R, d.S, d.K, H, np.zeros((0, 1)), level=4.0 * d.certificate.max_level)
     assert not wide.passed and any("state constraint" in f for f in wide.failures)
+
+
+def test_repair_small_failure_and_refuse_large():
+    """A narrowly failing S is repaired (and re-verified); a clearly wrong one is not."""
+    from lmi._validate import validate
+    from lmi.repair import certify_repaired
+
+    A, B, _, R = small()
+    Q = np.diag([1.0, 1e-8])  # badly scaled weight
+    d = lmi.design_terminal(A, B, Q, R)
+    prob = validate(A, B, Q, R, None, None, None, None, "full", None)
+    for eps in (1e-10, 1e-8):  # S too small by eps: positive residual ~eps
+        S, cert, rep = certify_repaired(prob, np.linalg.inv(d.S * (1 - eps)), d.K, 1e-9)
+        assert cert.passed and cert.lyapunov_max_eig <= 0 and rep["kind"] != "none"
+        assert 0 < rep["logdet_change"] <= 2 * 1e-6
+    S, cert, rep = certify_repaired(prob, np.linalg.inv(d.S * (1 - 1e-3)), d.K, 1e-9)
+    assert not cert.passed and rep["kind"] == "none"
