@@ -275,3 +275,37 @@ def test_repair_small_failure_and_refuse_large():
         assert 0 < rep["logdet_change"] <= 2 * 1e-6
     S, cert, rep = certify_repaired(prob, np.linalg.inv(d.S * (1 - 1e-3)), d.K, 1e-9)
     assert not cert.passed and rep["kind"] == "none"
+
+
+@pytest.mark.parametrize("seed", [3, 6, 42])
+def test_generic_badly_scaled(seed):
+    """Q with eigenvalues over ~12 decades and random bounds: certified or typed error.
+
+    Seeds from a 60-system stress run of the same generator in which they hit solver
+    NumericalError (with qdldl) or needed the Lyapunov-shift repair; here the random
+    bounds are always imposed.
+    """
+    r = np.random.default_rng(seed)
+    nb = r.integers(1, 4)
+    ss, ii = list(r.integers(1, 5, nb)), list(r.integers(0, 3, nb))
+    if sum(ii) == 0:
+        ii[0] = 1
+    A, B, Q, R = random_system(seed, ss, ii, r.choice([0.0, 0.05, 0.3]))
+    D = np.diag(10.0 ** r.uniform(-3, 3, len(Q)))
+    Q = D @ Q @ D
+    n, m = B.shape
+    for structure in ("full", "block"):
+        kw = {"structure": structure, "method": "sdp",
+              "state_bound": 10.0 ** r.uniform(-2, 0, n),
+              "input_bound": 10.0 ** r.uniform(-2, 0, m)}
+        if structure == "block":
+            kw["partition"] = (ss, ii)
+        try:
+            d = lmi.design_terminal(A, B, Q, R, **kw)
+        except lmi.LmiInfeasibleError as exc:
+            assert structure == "block" and "infeasible" in str(exc)
+            continue
+        d.extras["_problem"] = (A, B, Q, R)
+        assert_certified(d)
+        if structure == "block":
+            assert_block_exact(d, ss, ii)
