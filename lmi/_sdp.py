@@ -21,6 +21,7 @@ cone, so several small cones cost far less than the textbook single (3n+m) LMI.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -134,7 +135,11 @@ def solve_scaled(
     opts.update(solver_options or {})
     build = time.perf_counter() - tic
     try:
-        problem.solve(solver=cp.CLARABEL, **opts)
+        with warnings.catch_warnings():
+            # "Solution may be inaccurate": the status is recorded and every answer is
+            # certified anyway, so the warning is noise for the caller
+            warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+            problem.solve(solver=cp.CLARABEL, **opts)
         status = str(problem.status)
     except cp.error.SolverError:
         status = "solver_error"
