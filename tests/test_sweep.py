@@ -174,7 +174,6 @@ def test_outputs_well_formed(tmp_path, capsys):
 
 
 def test_small_network_rerun_and_jobs_identical(small_net, tmp_path, capsys):
-    pytest.importorskip("pnsmpc.terminal", reason="the terminal design glue (pnsmpc.terminal) has not landed")
     runs = []
     for k, jobs in enumerate((1, 1, 2)):
         out = tmp_path / f"run{k}"

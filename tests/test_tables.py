@@ -25,8 +25,6 @@ from experiments import report, sweep
 from experiments.paper import PAPER_ETA, PAPER_PHI
 from pnsmpc import continuous_model, discretize, load_mat, load_scenario, simulate_closed_loop
 
-pytest.importorskip("pnsmpc.terminal", reason="the terminal design glue (pnsmpc.terminal) has not landed")
-
 KEYS = [(s, d, m) for s in ("scenario1", "scenario2", "scenario3") for d in ("D", "Dss")
         for m in ("full", "diag", "zero")]
 
