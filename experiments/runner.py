@@ -109,8 +109,12 @@ def _design(spec: ExperimentSpec, model: Any) -> tuple[Any, dict[str, Any]]:
     start = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:  # kept in the record, not on the terminal
         warnings.simplefilter("always")
+        # The ellipsoid is centred at x^O(dP_L) and u = u^O + K (x - x^O): leave room for the
+        # largest |u^O| = |dP_L| of the run in each area's input bound (does not change the
+        # benchmark's S, whose design constraints are all inactive).
+        margin = np.abs(net.load_profile()).max(axis=0)
         design = design_terminal_ingredients(model.A, model.B, net.Q_matrix(), net.R_matrix(),
-                                             net.theta_max, net.u_max, spec.mpc)
+                                             net.theta_max, net.u_max, spec.mpc, input_margin=margin)
     return design, {"warnings": sorted({str(w.message) for w in caught}),
                     "design_time": time.perf_counter() - start,
                     "lmi_compile_time": float(design.compile_time),
