@@ -14,14 +14,10 @@ from one run to the next).
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
-import sys
 import time
 import warnings
 from collections import Counter
-from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,6 +25,7 @@ import numpy as np
 
 from experiments.paper import paper_values
 from pnsmpc import Network, SimulationResult, continuous_model, discretize, simulate_closed_loop
+from pnsmpc.native_io import native_stdout_silenced
 
 MPC_NAMES = ("full", "diag", "zero")
 DISCRETIZATION_NAMES = ("D", "Dss")
@@ -70,29 +67,6 @@ class ExperimentOutcome:
 
     record: dict[str, Any]
     result: SimulationResult | None
-
-
-@contextlib.contextmanager
-def native_stdout_silenced() -> Iterator[None]:
-    """Send file descriptor 1 to /dev/null meanwhile (solver libraries print banners there).
-
-    Python's ``sys.stdout`` is flushed first, so nothing written before is lost.
-    """
-    sys.stdout.flush()
-    try:
-        saved = os.dup(1)
-    except OSError:  # no fd 1 (e.g. embedded): nothing to silence
-        yield
-        return
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        yield
-    finally:
-        sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
 
 
 def _finite(value: float | None) -> float | None:

@@ -15,6 +15,7 @@ import numpy as np
 
 from pnsmpc.condensed import CondensedQp
 from pnsmpc.mpc_problem import SolverNotSupportedError
+from pnsmpc.native_io import native_stdout_silenced
 
 SOLVER_OPTIONS: dict[str, dict] = {
     "qpoases": {"printLevel": "none", "sparse": False, "error_on_fail": False},
@@ -53,9 +54,10 @@ class ConicBackend:
             opts.update({"N": 0, "nx": [nz], "nu": [0], "ng": [qp.Ag.shape[0]]})
         self._H = ca.DM(qp.H)
         self._A = ca.DM(qp.Ag) if qp.Ag.shape[0] else ca.DM(0, nz)
-        self.solver = ca.conic(f"pnsmpc_{self.name}", self.name,
-                               {"h": ca.Sparsity.dense(nz, nz),
-                                "a": ca.Sparsity.dense(self._A.shape[0], nz)}, opts)
+        with native_stdout_silenced():  # qpOASES prints its banner at construction
+            self.solver = ca.conic(f"pnsmpc_{self.name}", self.name,
+                                   {"h": ca.Sparsity.dense(nz, nz),
+                                    "a": ca.Sparsity.dense(self._A.shape[0], nz)}, opts)
         self._lbx = ca.DM(np.where(np.isfinite(qp.zlo), qp.zlo, -np.inf))
         self._ubx = ca.DM(np.where(np.isfinite(qp.zup), qp.zup, np.inf))
         self._warm: dict | None = None
