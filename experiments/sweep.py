@@ -60,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="D and/or Dss (default: both)")
     p.add_argument("--mpc", nargs="+", default=list(MPC_NAMES), metavar="M",
                    help="full, diag and/or zero (default: all three)")
-    p.add_argument("--solver", default="auto", help="QP solver of the controller (default: auto = qpoases)")
+    p.add_argument("--solver", default="auto", help="QP solver of the controller (default: auto = daqp, the fastest measured)")
     p.add_argument("--jobs", type=int, default=1, metavar="N", help="parallel worker processes (default 1)")
     p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results/)")
     p.add_argument("--no-plots", action="store_true", help="do not draw the PNG plots")

@@ -19,7 +19,8 @@ Statuses of :class:`ControlStep` (u is always within the input bounds):
 * ``"optimal"``: verified optimum of P^N;
 * ``"infeasible_load"``: uO = Eu @ load (or xO) violates the bounds, so P^N is
   infeasible; u comes from the soft re-solve (:mod:`pnsmpc.fallback`), path ``soft_qp``;
-* ``"infeasible"``: the QP solver reports P^N infeasible; u from the soft re-solve;
+* ``"infeasible"``: P^N has no feasible point: the QP solver says so, or the exact-penalty
+  soft re-solve needs a nonzero slack; u from the soft re-solve;
 * ``"solver_failed"``: no verified answer; u from the soft re-solve;
 * ``"fallback_shifted"``: the soft re-solve failed too; u is the previous plan shifted
   by one step (path ``shifted_plan``);
@@ -44,7 +45,7 @@ from pnsmpc.mpc_problem import MpcError, MpcProblem
 from pnsmpc.qp_backend import ConicBackend, active_rows, check_solver_name, tight_rows
 from pnsmpc.socp_terminal import EllipsoidSocp
 
-DEFAULT_SOLVER = "qpoases"  # measured: see README (the solver runs only on set changes)
+DEFAULT_SOLVER = "daqp"  # fastest exact plugin measured by experiments/bench_solvers.py (see README)
 PATHS = ("active_set_map", "qp", "qp_unpolished", "socp", "soft_qp", "shifted_plan",
          "clipped_equilibrium")
 
@@ -126,6 +127,10 @@ class CentralizedMpc:
         extras = {"reason": reason, "detail": detail}
         if ok:
             extras["max_slack"] = max_slack
+            if reason == "solver_failed" and max_slack > self.tol_verify:
+                # the exact penalty needed slack: P^N has no feasible point (whatever the
+                # QP solver's own words for it, e.g. DAQP's bare "-1")
+                reason = extras["reason"] = "infeasible"
             return z, reason, "soft_qp", extras
         if self._plan is not None:
             m = self.problem.m

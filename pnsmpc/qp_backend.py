@@ -54,13 +54,17 @@ class ConicBackend:
             opts.update({"N": 0, "nx": [nz], "nu": [0], "ng": [qp.Ag.shape[0]]})
         self._H = ca.DM(qp.H)
         self._A = ca.DM(qp.Ag) if qp.Ag.shape[0] else ca.DM(0, nz)
-        with native_stdout_silenced():  # qpOASES prints its banner at construction
-            self.solver = ca.conic(f"pnsmpc_{self.name}", self.name,
-                                   {"h": ca.Sparsity.dense(nz, nz),
-                                    "a": ca.Sparsity.dense(self._A.shape[0], nz)}, opts)
+        self._make_solver = lambda: ca.conic(f"pnsmpc_{self.name}", self.name,
+                                             {"h": ca.Sparsity.dense(nz, nz),
+                                              "a": ca.Sparsity.dense(self._A.shape[0], nz)}, opts)
+        self._build()
         self._lbx = ca.DM(np.where(np.isfinite(qp.zlo), qp.zlo, -np.inf))
         self._ubx = ca.DM(np.where(np.isfinite(qp.zup), qp.zup, np.inf))
         self._warm: dict | None = None
+
+    def _build(self) -> None:
+        with native_stdout_silenced():  # qpOASES prints its banner at construction
+            self.solver = self._make_solver()
 
     def reset(self) -> None:
         self._warm = None
@@ -74,7 +78,11 @@ class ConicBackend:
         if self._warm is not None:
             args.update(self._warm)
         try:
-            res = self.solver(**args)
+            if self.name == "qpoases":  # it prints errors to stdout whatever printLevel says
+                with native_stdout_silenced():
+                    res = self.solver(**args)
+            else:
+                res = self.solver(**args)
         except RuntimeError as exc:  # error_on_fail is off, but be safe
             self._warm = None
             return False, f"exception: {exc}", None, None, None
@@ -90,6 +98,11 @@ class ConicBackend:
             self._warm = {"x0": res["x"], "lam_x0": res["lam_x"], "lam_a0": res["lam_a"]}
         else:
             self._warm = None
+            if self.name == "qpoases":
+                # qpOASES keeps its hot-start state inside the CasADi function; after a
+                # failure every later call fails ("Unable to perform homotopy as previous
+                # QP is not solved"), so start from a fresh instance.
+                self._build()
         return success, str(stats.get("return_status", "")), z, lam_x, lam_a
 
 

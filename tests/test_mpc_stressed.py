@@ -1,0 +1,54 @@
+"""The controller on a loop where constraints bind and some steps are infeasible.
+
+Scenario 2 with the load steps doubled and |dtheta| <= 0.004 (experiments.bench_solvers):
+angle and input bounds become active, the active set changes, and four steps have no
+feasible point. Every plugin must give the same statuses and inputs; infeasible steps
+must be reported as such (the exact-penalty re-solve needed slack), and a failed
+qpOASES solve must not poison the following ones (its hot start is reset).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from experiments.bench_solvers import stressed_scenario2
+from pnsmpc import continuous_model, discretize, simulate_closed_loop
+from pnsmpc.controller import CentralizedMpc
+from pnsmpc.mpc_problem import MpcProblem
+
+
+@pytest.fixture(scope="module")
+def stressed():
+    net = stressed_scenario2()
+    model = discretize(continuous_model(net), "D", net.Ts)
+    problem = MpcProblem.for_power_network(model.A, model.B, model.L, theta_max=net.theta_max,
+                                           u_max=net.u_max, N=net.mpc.N)
+    return net, model, problem
+
+
+@pytest.fixture(scope="module")
+def daqp_loop(stressed):
+    net, model, problem = stressed
+    ctrl = CentralizedMpc(problem, solver="daqp")
+    return simulate_closed_loop(net, ctrl, model=model), ctrl
+
+
+def test_stressed_loop_uses_the_qp_and_flags_infeasible_steps(daqp_loop, stressed):
+    res, ctrl = daqp_loop
+    net, _, problem = stressed
+    assert ctrl.path_counts["qp"] > 5 and ctrl.path_counts["active_set_map"] > 50
+    infeasible = [k for k, s in enumerate(res.status) if s != "optimal"]
+    assert infeasible and all(res.status[k] == "infeasible" for k in infeasible)
+    assert all(res.path[k] == "soft_qp" for k in infeasible)
+    assert np.all(np.abs(res.u) <= net.u_max + 1e-12)
+
+
+@pytest.mark.parametrize("solver", ["qpoases", "osqp", "hpipm", "proxqp"])
+def test_every_plugin_gives_the_same_loop(daqp_loop, stressed, solver):
+    net, model, problem = stressed
+    ref, _ = daqp_loop
+    ctrl = CentralizedMpc(problem, solver=solver)
+    res = simulate_closed_loop(net, ctrl, model=model)
+    assert res.status == ref.status  # qpOASES used to fail on every step after a failure
+    np.testing.assert_allclose(res.u, ref.u, rtol=0, atol=1e-8)
