@@ -45,6 +45,8 @@ DEFAULT_CASES = ("condensed:qpoases+daqp", "sparse:hpipm", "sparse:osqp", "spars
 DEFAULT_BUDGET = 300.0
 #: the closed loop of one case stops after this many seconds (recorded as fewer steps)
 LOOP_BUDGET = 45.0
+#: the bare QP of one plugin stops after this many seconds of solves (fewer steps recorded)
+BARE_BUDGET = 30.0
 SCALING_TSIM = 40
 
 
@@ -118,10 +120,10 @@ def _run_mpc(net, model, kind: str, solver: str, budget: float, partial=None) ->
     """Closed loop with one controller; for ``condensed`` also the bare QP of each plugin.
 
     ``condensed:<s1>+<s2>...``: one :class:`CentralizedMpc` (qpOASES, as shipped: active-set
-    map first, QP only on active-set changes) drives the loop; at every step the same
-    theta is also given to a bare ``casadi.conic`` of each listed plugin on the same
-    condensed QP (the QP solved from scratch/hot-started every step), which is timed
-    and compared. ``sparse:<s>``: :class:`SparseMpc` drives the loop.
+    map first, QP only on active-set changes) drives the loop; afterwards the thetas of
+    that loop, in order, are given to a bare ``casadi.conic`` of each listed plugin on
+    the same condensed QP (the QP solved every step, warm/hot-started from the previous
+    one), timed (at most ``BARE_BUDGET`` s per plugin) and compared. ``sparse:<s>``: :class:`SparseMpc` drives the loop.
     """
     from pnsmpc.model import continuous_model
     from pnsmpc.mpc_problem import MpcProblem
@@ -174,22 +176,15 @@ def _run_mpc(net, model, kind: str, solver: str, budget: float, partial=None) ->
         return res
 
     t_loop = last_emit = time.perf_counter()
-    for k in range(net.Tsim):
+    thetas, inputs = [], []
+    for k in range(net.Tsim):  # the closed loop, driven by ctrl
         t, c = time.perf_counter(), time.process_time()
         st = ctrl.step(x, loads[k])
         times.append(time.perf_counter() - t)
         cpu.append(time.process_time() - c)
         statuses[st.status] = statuses.get(st.status, 0) + 1
-        theta = np.concatenate((x, loads[k]))
-        for name, (backend, _) in bare.items():
-            t, c = time.perf_counter(), time.process_time()
-            ok, _, z, _, _ = backend.solve(theta)
-            bare_times[name].append(time.perf_counter() - t)
-            bare_cpu[name].append(time.process_time() - c)
-            if ok:
-                bare_du[name] = max(bare_du[name], float(np.abs(z[:pb.m] - st.u).max()))
-            else:
-                bare_fail[name] += 1
+        thetas.append(np.concatenate((x, loads[k])))
+        inputs.append(st.u)
         x = plant.step(x, st.u, loads[k])
         now = time.perf_counter()
         if partial is not None and now - last_emit > 2.0:
@@ -197,6 +192,25 @@ def _run_mpc(net, model, kind: str, solver: str, budget: float, partial=None) ->
             last_emit = now
         if now - t_loop > loop_budget and k + 1 < net.Tsim:
             break
+    if partial is not None:
+        partial(result())
+    for name, (backend, _) in bare.items():  # the same thetas, in loop order (hot starts as in a loop)
+        t_bare = time.perf_counter()
+        for theta, u in zip(thetas, inputs):
+            t, c = time.perf_counter(), time.process_time()
+            ok, _, z, _, _ = backend.solve(theta)
+            bare_times[name].append(time.perf_counter() - t)
+            bare_cpu[name].append(time.process_time() - c)
+            if ok:
+                bare_du[name] = max(bare_du[name], float(np.abs(z[:pb.m] - u).max()))
+            else:
+                bare_fail[name] += 1
+            now = time.perf_counter()
+            if partial is not None and now - last_emit > 2.0:
+                partial(result())
+                last_emit = now
+            if now - t_bare > BARE_BUDGET:
+                break
     return result()
 
 
@@ -270,8 +284,14 @@ def expand_record(rec: dict) -> list[dict]:
                 b = bare[name]
                 r.update(build_time=rec["build_time"] + b["setup_time"], step=b["step"], step_cpu=b["step_cpu"],
                          bare_failures=b["failures"], max_input_difference=b["max_input_difference"])
+                r["steps"] = b["step"]["n"]
+                notes = []
+                if b["step"]["n"] < rec.get("steps", 0):
+                    notes.append(f"{b['step']['n']} of {rec['steps']} loop steps solved (bare budget {BARE_BUDGET:g} s)")
                 if b["failures"]:
-                    r["note"] = f"{b['failures']} failed solves"
+                    notes.append(f"{b['failures']} failed solves")
+                if notes:
+                    r["note"] = "; ".join(notes)
             out.append(r)
         return out
     base["label"] = f"sparse/qp:{solver}" if kind == "sparse" else f"lmi/{solver}"
