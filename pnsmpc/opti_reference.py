@@ -16,6 +16,7 @@ import casadi as ca
 import numpy as np
 
 from pnsmpc.mpc_problem import MpcProblem
+from pnsmpc.native_io import native_stdout_silenced
 
 
 class OptiReferenceMpc:
@@ -77,6 +78,8 @@ class OptiReferenceMpc:
             opti.solver(self.solver_name, {**opts, **(solver_options or {})})
         self.opti = opti
         self.function = opti.to_function("opti_mpc", [x0, load], [U[:, 0], U])
+        with native_stdout_silenced():  # the solver (and qpOASES's banner) is created at first call
+            self.function(np.zeros(pb.n), np.zeros(pb.p))
 
     def reset(self) -> None:
         pass
