@@ -27,8 +27,9 @@ CSV_FIELDS = ("scenario", "discretization", "mpc", "status", "eta", "phi", "pape
 #: against the reference runs (this module never reads them).
 PHI_NOTE = (
     "The benchmark's own MPCfull/MPCdiag runs are not exact solves of their MPC problem: their inputs "
-    "carry a nearly constant offset of about 6.5e-5 from the exact optimum with the stored S (and u "
-    "differs from the load by up to 3e-5 at the last step), which moves their Phi in the fourth "
+    "depart from the exact optimum with the stored S by 2e-5 to 2.7e-4 (measured at the reference's "
+    "own states; largest for Dss), and stay at an offset from the load at the last step, when the "
+    "network is at rest (up to 1.8e-4, where the exact answer is u = dP_L), which moves their Phi in the fourth "
     "significant digit. Our full/diag steps are verified optima (KKT-checked) and our designed S "
     "matches the reference S (to 1e-4 relative), so our Phi is that of the exact optimum: it is lower "
     "than the reference runs' Phi in all 12 full/diag experiments, by {phi_gap}, hence Phi for full/diag is compared with "

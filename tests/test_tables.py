@@ -111,7 +111,11 @@ def test_full_diag_design_matches_reference_S(sweep_out, reference, key):
 def test_tables_md_note_holds(sweep_out, records, reference):
     """tables.md says: ours is below the reference runs' Phi for all full/diag, by the stated range."""
     md = (sweep_out[1] / "tables.md").read_text()
-    assert report.PHI_GAP in md and "6.5e-5" in md
+    assert report.PHI_GAP in md and "2.7e-4" in md and "1.8e-4" in md
+    # "at rest, the reference's u stays up to 1.8e-4 off the load" (u(99) - dP_L(99))
+    rest = max(np.abs(reference[ref_key(k)]["u"][-1] - reference[ref_key(k)]["load"][-1]).max()
+               for k in KEYS if k[2] != "zero")
+    assert 1.75e-4 <= rest <= 1.85e-4
     gaps = [records[k]["phi"] - reference.indexes[ref_key(k)]["Phi"] for k in KEYS if k[2] != "zero"]
     lo, hi = report.PHI_GAP_RANGE
     assert all(-hi <= g <= -lo for g in gaps), gaps
