@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+import scipy.linalg
 
 from pnsmpc.mpc_problem import MpcProblem
 
@@ -90,39 +91,35 @@ def build_condensed(problem: MpcProblem) -> CondensedQp:
     load = ca.MX.sym("load", p)
     th = ca.vertcat(x0, load)
     A, B, L = (ca.DM(M) for M in (problem.A, problem.B, problem.L))
-    xO = ca.mtimes(ca.DM(problem.Ex), load)
-    uO = ca.mtimes(ca.DM(problem.Eu), load)
-    # affine residuals r(z, theta) with cost = r' W r (jacobians are much cheaper than hessians)
-    x = x0
-    res_x, res_u, states = [], [], []
+    # predicted states x(1..N) as CasADi expressions of (z, theta); one Jacobian gives the
+    # prediction matrices, the (affine) cost residuals are then assembled from them
+    x, states = x0, []
     for k in range(N):
-        uk = z[k * m:(k + 1) * m]
-        res_x.append(x - xO)
-        res_u.append(uk - uO)
-        x = ca.mtimes(A, x) + ca.mtimes(B, uk) + ca.mtimes(L, load)
+        x = ca.mtimes(A, x) + ca.mtimes(B, z[k * m:(k + 1) * m]) + ca.mtimes(L, load)
         states.append(x)
-    d = x - xO
-    r = ca.vertcat(*res_x, *res_u, d)
-    W = np.zeros((r.shape[0], r.shape[0]))
-    for k in range(N):
-        W[k * n:(k + 1) * n, k * n:(k + 1) * n] = problem.Q
-        o = N * n + k * m
-        W[o:o + m, o:o + m] = problem.R
-    W[-n:, -n:] = problem.S
-    args = [z, th]
-    Rz = _dense(ca.jacobian(r, z), args)
-    Rth = _dense(ca.jacobian(r, th), args)
+    X = ca.vertcat(*states)
+    J = _dense(ca.jacobian(X, ca.vertcat(z, th)), [z, th])
+    Xz, Xth = J[:, :N * m], J[:, N * m:]
+    nz, nth = N * m, n + p
+    to_xO = np.hstack([np.zeros((n, n)), problem.Ex])  # d xO / d theta
+    to_uO = np.hstack([np.zeros((m, n)), problem.Eu])
+    # residuals r = (x(0..N-1) - xO, u(0..N-1) - uO, x(N) - xO), cost r' W r
+    Rz = np.zeros((N * n + nz + n, nz))
+    Rth = np.zeros((N * n + nz + n, nth))
+    Rth[:n, :n] = np.eye(n)
+    Rth[:n] -= to_xO
+    Rz[n:N * n] = Xz[:-n]
+    Rth[n:N * n] = Xth[:-n] - np.tile(to_xO, (N - 1, 1))
+    Rz[N * n:N * n + nz] = np.eye(nz)
+    Rth[N * n:N * n + nz] = -np.tile(to_uO, (N, 1))
+    T, Tth = Xz[-n:], Xth[-n:] - to_xO
+    Rz[-n:], Rth[-n:] = T, Tth
+    W = scipy.linalg.block_diag(*([problem.Q] * N), *([problem.R] * N), problem.S)
     H = 2.0 * Rz.T @ W @ Rz
     F = 2.0 * Rz.T @ W @ Rth
     c2 = Rth.T @ W @ Rth
-    X = ca.vertcat(*states)
-    Xz = _dense(ca.jacobian(X, z), args)
-    Xth = _dense(ca.jacobian(X, th), args)
-    T = _dense(ca.jacobian(d, z), args)
-    Tth = _dense(ca.jacobian(d, th), args)
     H = 0.5 * (H + H.T)
 
-    nz, nth = N * m, n + p
     rows_a, rows_b0, rows_bth = [], [], []
 
     def add_row(a, b0, bth):
