@@ -1,10 +1,9 @@
 """Benchmark of the terminal-ingredient designs (lmi): compile and solve times.
 
 ``bench_lmi_designs(cases)`` takes the problem data itself (A, B, Q, R, theta_max,
-u_max per case) and does not read any test data. The ``__main__`` block, for now,
-takes the 12 benchmark models from ``tests/data/hycon2_reference.npz`` and prints a
-table (also with the SDP forced for the full structure, i.e. without the Riccati
-shortcut)::
+u_max per case). The ``__main__`` block builds the 12 benchmark designs from the
+built-in scenarios and prints a table (also with the SDP forced for the full structure,
+i.e. without the Riccati shortcut)::
 
     python -m experiments.bench_lmi
 """
@@ -71,23 +70,20 @@ def bench_lmi_designs(cases: list[dict], method: str = "auto") -> list[dict]:
     return rows
 
 
-def _npz_cases() -> list[tuple[dict, float]]:
-    from pathlib import Path
+def scenario_cases() -> list[dict]:
+    """The 12 benchmark designs (3 scenarios x D/Dss x full/diag) from the built-in scenarios."""
+    from pnsmpc import continuous_model, discretize, load_scenario
 
-    npz = np.load(Path(__file__).resolve().parents[1] / "tests" / "data" / "hycon2_reference.npz")
-    u_max = {"scenario1": [0.5, 0.65, 0.65, 0.55], "scenario2": [0.5, 0.65, 0.65, 0.55, 0.5],
-             "scenario3": [0.5, 0.65, 0.65, 0.5]}
     out = []
-    for sc, um in u_max.items():
+    for sc in ("scenario1", "scenario2", "scenario3"):
+        net = load_scenario(sc)
+        cont = continuous_model(net)
         for disc in ("D", "Dss"):
-            for structure, mpc in (("full", "MPCfull"), ("diag", "MPCdiag")):
-                key = f"{sc}/{disc}_{mpc}/"
-                A, B, Q, R = (npz[key + k] for k in "ABQR")
-                case = {"scenario": sc, "disc": disc, "structure": structure, "A": A, "B": B,
-                        "Q": Q, "R": R, "theta_max": np.full(B.shape[1], 0.1),
-                        "u_max": np.array(um),
-                        "input_margin": np.abs(npz[key + "load"]).max(axis=0)}
-                out.append((case, float(np.linalg.slogdet(npz[key + "S"])[1])))
+            model = discretize(cont, disc, net.Ts)
+            for structure in ("full", "diag"):
+                out.append({"scenario": sc, "disc": disc, "structure": structure, "A": model.A, "B": model.B,
+                            "Q": net.Q_matrix(), "R": net.R_matrix(), "theta_max": net.theta_max,
+                            "u_max": net.u_max, "input_margin": np.abs(net.load_profile()).max(axis=0)})
     return out
 
 
@@ -95,19 +91,16 @@ if __name__ == "__main__":
     import os
 
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
-    pairs = _npz_cases()
-    cases = [c for c, _ in pairs]
-    refs = {(c["scenario"], c["disc"], c["structure"]): r for c, r in pairs}
+    cases = scenario_cases()
     full_only = [c for c in cases if c["structure"] == "full"]
     rows = bench_lmi_designs(cases) + bench_lmi_designs(full_only, method="sdp")
     print(f"{'scenario':10s} {'disc':4s} {'struct':6s} {'method':8s} {'n':>2s} {'compile':>8s} "
-          f"{'solve':>7s} {'wall':>7s} {'cpu':>7s} {'logdet':>12s} {'diff_ref':>9s} {'lyap_res':>9s} status")
+          f"{'solve':>7s} {'wall':>7s} {'cpu':>7s} {'logdet':>12s} {'lyap_res':>9s} status")
     for r in rows:
-        ref = refs[(r["scenario"], r["disc"], r["structure"])]
         if "logdet" not in r:
             print(r["scenario"], r["disc"], r["structure"], r["status"])
             continue
         print(f"{r['scenario']:10s} {r['disc']:4s} {r['structure']:6s} {r['method']:8s} "
               f"{r['solves']:2d} {r['compile_time']:8.3f} {r['solve_time']:7.3f} "
-              f"{r['wall_time']:7.3f} {r['cpu_time']:7.3f} {r['logdet']:12.6f} {r['logdet'] - ref:9.1e} "
+              f"{r['wall_time']:7.3f} {r['cpu_time']:7.3f} {r['logdet']:12.6f} "
               f"{r['lyapunov_residual']:9.1e} {r['status']}")

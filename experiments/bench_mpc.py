@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -24,9 +23,6 @@ from pnsmpc.cvxpy_reference import ClarabelMpc
 from pnsmpc.mpc_problem import MpcProblem
 from pnsmpc.opti_reference import OptiReferenceMpc
 from pnsmpc.qp_backend import ConicBackend
-
-U_MAX = {"scenario1": (0.5, 0.65, 0.65, 0.55), "scenario2": (0.5, 0.65, 0.65, 0.55, 0.5),
-         "scenario3": (0.5, 0.65, 0.65, 0.5)}
 
 
 def _stats(times) -> dict:
@@ -71,26 +67,37 @@ def bench_mpc(problem: MpcProblem, plant_A, plant_B, plant_L, loads: np.ndarray,
     return out
 
 
-def _from_npz(scenario: str, disc: str, mpc: str):
-    data = np.load(Path(__file__).resolve().parents[1] / "tests" / "data" /
-                   "hycon2_reference.npz")
-    key = f"{scenario}/{disc}_{mpc}/"
-    terminal = "zero" if mpc == "MPCzero" else "ellipsoid"
-    pb = MpcProblem.for_power_network(data[key + "A"], data[key + "B"], data[key + "L"],
-                                      theta_max=0.1, u_max=U_MAX[scenario], terminal=terminal,
-                                      S=None if terminal == "zero" else data[key + "S"])
-    plant = f"{scenario}/D_MPCzero/"
-    return pb, data[plant + "A"], data[plant + "B"], data[plant + "L"], data[key + "load"]
+def scenario_problem(scenario: str, disc: str, mpc: str):
+    """MPC problem, plant (exact D) and load profile of a built-in scenario.
+
+    The terminal S of MPCfull/MPCdiag is designed with :mod:`pnsmpc.terminal`.
+    """
+    from pnsmpc import continuous_model, discretize, load_scenario
+
+    net = load_scenario(scenario)
+    cont = continuous_model(net)
+    model, plant = discretize(cont, disc, net.Ts), discretize(cont, "D", net.Ts)
+    S = None
+    if mpc != "MPCzero":
+        from pnsmpc.terminal import design_terminal_ingredients
+
+        S = design_terminal_ingredients(model.A, model.B, net.Q_matrix(), net.R_matrix(), net.theta_max,
+                                        net.u_max, "full" if mpc == "MPCfull" else "diag",
+                                        input_margin=np.abs(net.load_profile()).max(axis=0)).S
+    pb = MpcProblem.for_power_network(model.A, model.B, model.L, theta_max=net.theta_max, u_max=net.u_max,
+                                      N=net.mpc.N, q_diag=net.mpc.Q, r=net.mpc.R,
+                                      terminal="zero" if S is None else "ellipsoid", S=S)
+    return pb, plant.A, plant.B, plant.L, net.load_profile()
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenario", default="scenario2", choices=sorted(U_MAX))
+    ap.add_argument("--scenario", default="scenario2", choices=["scenario1", "scenario2", "scenario3"])
     ap.add_argument("--disc", default="D", choices=["D", "Dss"])
     ap.add_argument("--mpc", default="MPCzero", choices=["MPCzero", "MPCfull", "MPCdiag"])
     ap.add_argument("--solver", default="auto")
     args = ap.parse_args()
-    pb, A, B, L, loads = _from_npz(args.scenario, args.disc, args.mpc)
+    pb, A, B, L, loads = scenario_problem(args.scenario, args.disc, args.mpc)
     res = bench_mpc(pb, A, B, L, loads, solver=args.solver)
     print(f"\n{args.scenario} {args.disc}_{args.mpc}, N = {pb.N}, {loads.shape[0]} steps, "
           f"QP solver {res['solver']}; times per step in microseconds")
