@@ -257,7 +257,7 @@ def evaluate_targets(mpc: list[dict], lmi_scaling: list[dict], study: dict | Non
     if study is not None:
         best = scaling_mod.best_at(study, 100)
         if best is not None:
-            out["M100_per_step_le_100ms"] = {"target_ms": 100, "best_case": f"{best['topology']}/{best['case']}",
+            out["M100_per_step_le_100ms"] = {"target_ms": 100, "best_case": f"{best['topology']}/{best['label']}",
                                              "median_ms": 1e3 * best["step"]["median"],
                                              "p95_ms": 1e3 * best["step"]["p95"],
                                              "met_by_median": best["step"]["median"] <= 0.1}

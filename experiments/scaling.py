@@ -372,6 +372,8 @@ def plot_scaling(study: dict, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
+    labels = list(dict.fromkeys(k.split("/", 2)[2] for k in study["exponents"]))
+    colour = {lab: f"C{i % 10}" for i, lab in enumerate(labels)}
     for ax, lmi in zip(axes, (False, True)):
         for label, exp in study["exponents"].items():
             topology, scheme, case = label.split("/", 2)
@@ -386,15 +388,14 @@ def plot_scaling(study: dict, path: Path) -> Path:
             style = "-" if topology == "ring_chords" else "--"
             tag = f"{case} {topology}" + (f" {scheme}" if len(study["schemes"]) > 1 else "")
             tag += f" (slope {exp:.2f})" if exp is not None else ""
-            ax.loglog(xs, ys, style, marker="o", label=tag)
+            ax.loglog(xs, ys, style, marker="o", color=colour[case], label=tag)
         ax.set_xlabel("areas M (states 4M)")
         ax.set_ylabel("LMI design wall time [s]" if lmi else "median per-step MPC time [s]")
         ax.set_title("block-diagonal LMI design" if lmi else "centralized MPCzero, N = 15")
         ax.grid(True, which="both", alpha=0.3)
         if ax.lines:
             ax.legend(fontsize=7)
-    if not axes[0].lines or True:
-        axes[0].axhline(0.1, color="k", lw=0.8, ls=":")
+    axes[0].axhline(0.1, color="k", lw=0.8, ls=":")  # the 100 ms target at M = 100
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
