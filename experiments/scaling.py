@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import resource
 import subprocess
@@ -232,6 +231,15 @@ def _run_lmi(net, model) -> dict:
 
 
 # ----------------------------------------------------------------------------- parent side
+#: Address-space cap of a scaling child: a block LMI at 50 areas asked for more than 20 GB
+#: of this 24 GB machine; beyond the cap the child fails (recorded) instead of the machine.
+CHILD_MEMORY_BYTES = 12 * 2**30
+
+
+def _limit_memory() -> None:
+    resource.setrlimit(resource.RLIMIT_AS, (CHILD_MEMORY_BYTES, CHILD_MEMORY_BYTES))
+
+
 def run_in_child(spec: dict, timeout: float) -> dict:
     """Run :func:`run_case` in a fresh interpreter; kill it after ``timeout`` seconds."""
     cmd = [sys.executable, "-m", "experiments.scaling", "--child", json.dumps(spec)]
@@ -240,7 +248,8 @@ def run_in_child(spec: dict, timeout: float) -> dict:
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     t = time.perf_counter()
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env, cwd=root)
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env, cwd=root,
+                              preexec_fn=_limit_memory)
     except subprocess.TimeoutExpired as exc:
         wall = time.perf_counter() - t
         text = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")

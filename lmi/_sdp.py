@@ -31,9 +31,13 @@ from ._validate import Problem
 from .scaling import block_inv
 from .structure import block_masks, general_map, symmetric_map
 
+#: State dimension from which Clarabel's chordal decomposition is switched on.
+CHORDAL_MIN_STATES = 40
+
 DEFAULT_CLARABEL = {
     # Chordal decomposition splits the big LMI into cliques whose recombination
-    # loses accuracy on this kind of problem; the full cone is small enough.
+    # loses accuracy on small problems like the benchmark's, where the full cone is
+    # cheap; solve_scaled switches it on from CHORDAL_MIN_STATES states.
     "chordal_decomposition_enable": False,
     # faer's factorization proved more robust than qdldl (which "auto" picks for small
     # problems): qdldl stalled into NumericalError on badly scaled random designs
@@ -132,6 +136,10 @@ def solve_scaled(
     objective = sum(cp.log_det(E[s, s]) for s, _ in blocks)
     problem = cp.Problem(cp.Maximize(objective), cons)
     opts = dict(DEFAULT_CLARABEL)
+    # Chordal decomposition costs accuracy on small dense LMIs (the benchmark's) but is
+    # what makes large sparse ones tractable (block design, 10 areas: 18 s -> 3.7 s;
+    # 20 areas: > 300 s -> 44 s); every answer is certified either way.
+    opts["chordal_decomposition_enable"] = n >= CHORDAL_MIN_STATES
     opts.update(solver_options or {})
     build = time.perf_counter() - tic
     try:

@@ -75,3 +75,21 @@ def test_glue_errors(npz):
         design_terminal_ingredients(A, B[:-1], Q, R, theta, umax, "full")
     with pytest.raises(lmi.LmiInfeasibleError, match="input_bound"):
         design_terminal_ingredients(A, B, Q, R, theta, umax, "diag", input_margin=umax + 0.1)
+
+
+def test_large_sparse_block_design_uses_chordal_decomposition_and_is_certified():
+    # 10 synthetic areas (40 states, Dss): from lmi._sdp.CHORDAL_MIN_STATES states on,
+    # Clarabel's chordal decomposition is on; the answer is still certified and block-diagonal
+    from lmi._sdp import CHORDAL_MIN_STATES
+    from pnsmpc import continuous_model, discretize
+    from pnsmpc.synthetic import synthetic_network
+
+    net = synthetic_network(10, seed=0)
+    model = discretize(continuous_model(net), "Dss")
+    assert model.A.shape[0] >= CHORDAL_MIN_STATES
+    d = design_terminal_ingredients(model.A, model.B, net.Q_matrix(), net.R_matrix(), net.theta_max,
+                                    net.u_max, "diag", input_margin=np.abs(net.load_profile()).max(axis=0))
+    cert = d.certificate
+    assert cert.passed and cert.lyapunov_residual <= 1e-9 and cert.min_eig_S > 0 and cert.spectral_radius < 1
+    off = ~np.kron(np.eye(10, dtype=bool), np.ones((4, 4), dtype=bool))
+    assert np.all(d.S[off] == 0)
