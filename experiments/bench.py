@@ -19,7 +19,7 @@ Sections:
    and gives the same ``(x, load)`` at every step to cvxpy + Clarabel (parameterized,
    built once) and CasADi ``Opti`` + qpOASES (``to_function``): median/p95/max and the
    ratios, same loop, same run. Terminal S for full/diag comes from the LMI designs of
-   section 2 (if a design fails, from the benchmark's reference data; recorded).
+   section 2 (if a design fails, the variant is recorded as not run).
 2. **LMI design** per scenario x discretization x structure (full, diag = block per
    area): compile and solve time separately (``pnsmpc.terminal`` when present, else
    :func:`lmi.design_terminal` directly).
@@ -39,7 +39,6 @@ import argparse
 import json
 import os
 import platform
-import resource
 import subprocess
 import sys
 import tempfile
@@ -143,15 +142,6 @@ def design_lmi(net, model, structure: str) -> tuple[dict, object | None]:
 
 
 # ----------------------------------------------------------------------------- MPC
-def _reference_S(scenario: str, disc: str, mpc: str) -> np.ndarray | None:
-    path = ROOT / "tests" / "data" / "hycon2_reference.npz"
-    try:
-        with np.load(path) as data:
-            return np.array(data[f"{scenario}/{disc}_MPC{mpc}/S"])
-    except Exception:
-        return None
-
-
 def bench_variant(net, model, plant, terminal: str, design, steps: int | None) -> dict:
     from experiments.bench_mpc import bench_mpc
     from pnsmpc.mpc_problem import MpcProblem
@@ -159,13 +149,10 @@ def bench_variant(net, model, plant, terminal: str, design, steps: int | None) -
     rec: dict = {"scenario": net.name, "discretization": model.scheme, "mpc": f"MPC{terminal}"}
     S, level = None, 1.0
     if terminal != "zero":
-        if design is not None:
-            S, level, rec["S_source"] = design.S, float(design.level), "lmi design (this run)"
-        else:
-            S, rec["S_source"] = _reference_S(net.name, model.scheme, terminal), "benchmark reference data"
-            if S is None:
-                rec["error"] = "no terminal S (design failed and no reference data)"
-                return rec
+        if design is None:
+            rec["error"] = "no terminal S: the LMI design of this run failed (see the LMI section)"
+            return rec
+        S, level, rec["S_source"] = design.S, float(design.level), "lmi design (this run)"
     pb = MpcProblem.for_power_network(model.A, model.B, model.L, theta_max=net.theta_max, u_max=net.u_max,
                                       N=net.mpc.N, q_diag=net.mpc.Q, r=net.mpc.R,
                                       terminal="zero" if terminal == "zero" else "ellipsoid", S=S, level=level)
