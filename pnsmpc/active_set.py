@@ -35,40 +35,14 @@ class AffineLaw:
     res_bound: float  # max-norm of the law's KKT residual matrix (stationarity/h, equalities)
 
 
-@dataclass
-class KktCheck:
-    """Residuals of a candidate optimum (all >= 0; 0 is exact)."""
-
-    primal: float  # max violation of the inequality rows
-    equality: float  # max |Aeq z - Eeq theta|
-    dual: float  # max(-lam)
-    stationarity: float  # max |H z + F theta + C' mult|
-    complementarity: float  # max |lam_i * slack_i|
-
-    def ok(self, tol_primal: float, tol_dual: float, tol_stat: float) -> bool:
-        return (self.primal <= tol_primal and self.equality <= tol_primal
-                and self.dual <= tol_dual and self.stationarity <= tol_stat
-                and self.complementarity <= tol_stat)
-
-    def worst(self) -> float:
-        return max(self.primal, self.equality, self.dual, self.stationarity, self.complementarity)
-
-
 class ActiveSetMap:
     """LRU cache of affine laws with a cheap feasibility / optimality check."""
 
-    def __init__(self, qp: CondensedQp, cache_size: int = 8, tol_primal: float = 1e-9,
-                 tol_dual: float = 1e-9) -> None:
+    def __init__(self, qp: CondensedQp, cache_size: int = 8) -> None:
         self.qp = qp
         self.cache_size = int(cache_size)
-        self.tol_primal = tol_primal
-        self.tol_dual = tol_dual
         self._cache: OrderedDict[tuple[int, ...], AffineLaw | None] = OrderedDict()
         nz, ne = qp.nz, qp.Aeq.shape[0]
-        self._sl_z = slice(0, nz)
-        self._sl_s = slice(nz, nz + qp.n_rows)
-        self._sl_nu = slice(nz + qp.n_rows, nz + qp.n_rows + ne)
-        self._lam0 = nz + qp.n_rows + ne
         self._c0 = nz + ne  # start of [slack; lam_W] in the rows of AffineLaw.Pc
 
     def law(self, W: tuple[int, ...]) -> AffineLaw | None:
@@ -81,6 +55,14 @@ class ActiveSetMap:
         if len(self._cache) > self.cache_size:
             self._cache.popitem(last=False)
         return law
+
+    def cached(self, W: tuple[int, ...]) -> AffineLaw | None:
+        """The cached law of W, without changing the recency order."""
+        return self._cache.get(W)
+
+    def touch(self, W: tuple[int, ...]) -> None:
+        """Mark W as the most recently used set."""
+        self._cache.move_to_end(W)
 
     def recent(self) -> list[tuple[int, ...]]:
         """Cached active sets, most recently used first."""
@@ -136,46 +118,3 @@ class ActiveSetMap:
         kkt = law.res_bound * np.abs(theta1).max()
         worst = max(neg, kkt, 0.0)
         return worst <= tol, v[:nz], worst
-
-    def evaluate(self, law: AffineLaw, theta1: np.ndarray):
-        """Return (ok, z, slack, nu, lam_W) of ``law`` at ``theta1 = (theta, 1)``."""
-        v = law.P @ theta1
-        z = v[self._sl_z]
-        slack = v[self._sl_s]
-        lam = v[self._lam0:]
-        ok = (slack.min(initial=np.inf) >= -self.tol_primal
-              and lam.min(initial=np.inf) >= -self.tol_dual)
-        return ok, z, slack, v[self._sl_nu], lam
-
-    def try_sets(self, sets, theta1: np.ndarray):
-        """First active set of ``sets`` whose law is optimal at theta1, else None."""
-        for W in sets:
-            law = self.law(W)
-            if law is None:
-                continue
-            ok, z, slack, nu, lam = self.evaluate(law, theta1)
-            if ok:
-                return law, z, slack, nu, lam
-        return None
-
-
-def check_kkt(qp: CondensedQp, theta: np.ndarray, z: np.ndarray, W, mult: np.ndarray,
-              C: np.ndarray | None = None) -> KktCheck:
-    """Independent residuals of (z, mult) with mult = (nu, lam_W) for the active rows W."""
-    idx = np.asarray(W, dtype=int)
-    if C is None:
-        C = np.vstack((qp.Aeq, qp.Ain[idx]))
-    slack = qp.b0 + qp.bth @ theta - qp.Ain @ z
-    ne = qp.Aeq.shape[0]
-    lam = mult[ne:]
-    grad = qp.H @ z + qp.F @ theta + C.T @ mult
-    eq = qp.Aeq @ z - qp.Eeq @ theta
-    scale = 1.0 + np.abs(qp.F @ theta).max(initial=0.0)
-    return KktCheck(
-        primal=max(0.0, -slack.min(initial=0.0)),
-        equality=np.abs(eq).max(initial=0.0),
-        dual=max(0.0, -lam.min(initial=0.0)),
-        stationarity=np.abs(grad).max(initial=0.0) / scale,
-        complementarity=np.abs(lam * slack[idx]).max(initial=0.0) if idx.size else 0.0,
-    )
-

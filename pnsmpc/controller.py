@@ -63,13 +63,13 @@ class CentralizedMpc:
     """Centralized MPC controller for an :class:`MpcProblem` (any network size)."""
 
     def __init__(self, problem: MpcProblem, solver: str = "auto", *, cache_size: int = 8,
-                 max_map_tries: int = 3, tol: float = 1e-9, solver_options: dict | None = None):
+                 max_map_tries: int = 3, tol: float = 1e-8, solver_options: dict | None = None):
         if not isinstance(problem, MpcProblem):
             raise MpcError(f"problem should be an MpcProblem, not {type(problem).__name__}")
         name = DEFAULT_SOLVER if solver == "auto" else check_solver_name(solver)
         self.problem = problem
         self.qp = build_condensed(problem)
-        self.map = ActiveSetMap(self.qp, cache_size=cache_size, tol_primal=tol, tol_dual=tol)
+        self.map = ActiveSetMap(self.qp, cache_size=cache_size)
         pb = problem
         # equilibrium check in one mat-vec: [Eu; -Eu; Ex; -Ex] @ load <= [u_up; -u_lo; ...]
         self._Eb = np.vstack((pb.Eu, -pb.Eu, pb.Ex, -pb.Ex))
@@ -81,8 +81,7 @@ class CentralizedMpc:
         self.socp = EllipsoidSocp(self.qp) if problem.terminal == "ellipsoid" else None
         self._soft: SoftQp | None = None
         self.max_map_tries = int(max_map_tries)
-        self.tol = float(tol)
-        self.tol_verify = 1e-8
+        self.tol_verify = float(tol)  # verification tolerance of every accepted answer
         self.path_counts: dict[str, int] = {k: 0 for k in PATHS}
         self.status_counts: dict[str, int] = {}
         self.reset()
@@ -100,8 +99,9 @@ class CentralizedMpc:
         """Return (z, path, kkt, solver_status) of the QP without the ellipsoid."""
         tv = self.tol_verify
         for W in self.map.recent()[:self.max_map_tries]:
-            ok, z, worst = self.map.check(self.map.law(W), theta1, tv)
+            ok, z, worst = self.map.check(self.map.cached(W), theta1, tv)
             if ok:
+                self.map.touch(W)  # only a set that answered moves to the front
                 return z, "active_set_map", worst, "map"
         success, status, zs, lam_x, lam_a = self.backend.solve(theta)
         if not success:
@@ -112,13 +112,35 @@ class CentralizedMpc:
                 ok, z, worst = self.map.check(law, theta1, tv)
                 if ok:
                     return z, "qp", worst, status
-        # unpolished: accept the solver's point only if it is feasible to tight tolerance
-        slack = self.qp.b0 + self.qp.bth @ theta - self.qp.Ain @ zs
-        eq = self.qp.Aeq @ zs - self.qp.Eeq @ theta
-        viol = max(0.0, -slack.min(initial=0.0), np.abs(eq).max(initial=0.0))
-        if viol <= self.tol_verify:
-            return zs, "qp_unpolished", viol, status
-        return None, None, np.inf, status + f" (violation {viol:.2e})"
+        # unpolished: accept the solver's point only if it passes the KKT conditions with the
+        # solver's own multipliers (feasibility, stationarity, complementarity) to tight tolerance
+        worst = self._kkt_residual(zs, lam_x, lam_a, theta)
+        if worst <= self.tol_verify:
+            return zs, "qp_unpolished", worst, status
+        return None, None, np.inf, status + f" (KKT residual {worst:.2e})"
+
+    def _kkt_residual(self, z, lam_x, lam_a, theta) -> float:
+        """Worst KKT residual of the condensed QP at (z, lam_x, lam_a), CasADi's conventions.
+
+        Stationarity ``H z + F theta + lam_x + Ag' lam_a = 0`` (relative to ``max|F theta|``),
+        primal feasibility of all rows and equalities, and complementarity: a positive
+        multiplier only on an active upper side, a negative one only on an active lower side.
+        """
+        qp = self.qp
+        g = qp.F @ theta
+        stat = qp.H @ z + g + lam_x + qp.Ag.T @ lam_a
+        slack = qp.b0 + qp.bth @ theta - qp.Ain @ z
+        eq = qp.Aeq @ z - qp.Eeq @ theta
+        az = qp.Ag @ z + qp.g_th @ theta
+        pairs = ((lam_x, qp.zup - z, z - qp.zlo), (lam_a, qp.g_up0 - az, az - qp.g_lo0))
+        comp = 0.0
+        for lam, up_gap, lo_gap in pairs:
+            for mult, gap in ((np.maximum(lam, 0.0), up_gap), (np.maximum(-lam, 0.0), lo_gap)):
+                with np.errstate(invalid="ignore"):
+                    prod = np.where(mult > 0, mult * gap, 0.0)  # an infinite gap needs a zero multiplier
+                comp = max(comp, float(np.abs(prod).max(initial=0.0)))
+        return max(np.abs(stat).max(initial=0.0) / max(1.0, np.abs(g).max(initial=0.0)),
+                   -slack.min(initial=0.0), np.abs(eq).max(initial=0.0), comp)
 
     def _fallback(self, theta, load, reason: str, detail: str):
         if self._soft is None:

@@ -55,7 +55,7 @@ class SoftQp:
         except Exception:  # noqa: BLE001 - any solver failure means "no soft solution"
             return False, None, np.inf
         x = np.array(sol.x)
-        if "Solved" not in str(sol.status) or not np.all(np.isfinite(x)):
+        if sol.status != clarabel.SolverStatus.Solved or not np.all(np.isfinite(x)):
             return False, None, np.inf
         z = np.clip(x[:qp.nz], qp.zlo, qp.zup)  # remove round-off outside the hard bounds
         return True, z, float(x[qp.nz:].max(initial=0.0))

@@ -75,7 +75,7 @@ class EllipsoidSocp:
                                         self._settings)
         sol = solver.solve()
         status = str(sol.status)
-        if "Solved" not in status:
+        if sol.status != clarabel.SolverStatus.Solved:  # not AlmostSolved
             return SocpResult(False, None, False, status)
         z = np.array(sol.x)
         y = np.array(sol.z)
@@ -86,8 +86,10 @@ class EllipsoidSocp:
         res = self.polish(theta, z, W, y[list(W)] if W else np.zeros(0), mu0)
         if res is not None:
             return res
+        # Polishing failed: the interior-point point is feasible at best, not verified optimal,
+        # so it is not accepted (the controller falls back and says so).
         primal = max(0.0, -slack.min(initial=0.0), self.terminal_value(z, theta) - self.level)
-        return SocpResult(primal <= 1e-8, z, False, status + " (unpolished)", W, residual=primal)
+        return SocpResult(False, z, False, status + " (polishing failed)", W, residual=primal)
 
     def polish(self, theta, z, W, lam, mu, iters: int = 20, tol: float = 1e-12):
         """Newton on the active-set KKT equations; None unless the result verifies."""

@@ -52,3 +52,18 @@ def test_every_plugin_gives_the_same_loop(daqp_loop, stressed, solver):
     res = simulate_closed_loop(net, ctrl, model=model)
     assert res.status == ref.status  # qpOASES used to fail on every step after a failure
     np.testing.assert_allclose(res.u, ref.u, rtol=0, atol=1e-8)
+
+
+def test_unpolished_answers_need_the_kkt_conditions(stressed):
+    # the check behind the "qp_unpolished" path: the exact solver answer passes, a point
+    # that is feasible but not optimal (or has wrong multipliers) fails
+    net, model, problem = stressed
+    ctrl = CentralizedMpc(problem, solver="daqp")
+    res = simulate_closed_loop(net, CentralizedMpc(problem, solver="daqp"), model=model)
+    k = next(k for k, p in enumerate(res.path) if p == "qp")
+    theta = np.concatenate([res.x[k], res.load[k]])
+    ok, _, z, lam_x, lam_a = ctrl.backend.solve(theta)
+    assert ok and ctrl._kkt_residual(z, lam_x, lam_a, theta) <= 1e-8
+    z_feasible = 0.5 * (z + np.clip(z * 0.9, ctrl.qp.zlo, ctrl.qp.zup))
+    assert ctrl._kkt_residual(z_feasible, lam_x, lam_a, theta) > 1e-6
+    assert np.abs(lam_a).max() > 1e-3 and ctrl._kkt_residual(z, lam_x, -lam_a, theta) > 1e-6
