@@ -50,6 +50,9 @@ from pathlib import Path
 import numpy as np
 
 from experiments import scaling as scaling_mod
+from pnsmpc import SCENARIO_NAMES
+from pnsmpc.native_io import native_stdout_silenced
+from pnsmpc.netfile import write_text_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
 TERMINALS = ("zero", "full", "diag")
@@ -85,54 +88,19 @@ def machine_info() -> dict:
     return info
 
 
-class _Quiet:
-    """Send fd 1 (qpOASES banners etc.) to /dev/null inside the block."""
-
-    def __enter__(self):
-        sys.stdout.flush()
-        self._saved = os.dup(1)
-        null = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(null, 1)
-        os.close(null)
-        return self
-
-    def __exit__(self, *exc):
-        sys.stdout.flush()
-        os.dup2(self._saved, 1)
-        os.close(self._saved)
-        return False
-
-
 # ----------------------------------------------------------------------------- LMI
-def _lmi_constraints(net):
-    state_bound = np.full(net.n_states, np.inf)
-    state_bound[net.theta_indices()] = net.theta_max
-    input_bound = net.u_max - np.abs(net.load_profile()).max(axis=0)
-    return state_bound, input_bound
-
-
 def design_lmi(net, model, structure: str) -> tuple[dict, object | None]:
     """One terminal design; returns (record, design or None)."""
     rec = {"scenario": net.name, "discretization": model.scheme, "structure": structure}
     t = time.perf_counter()
     try:
-        try:
-            from pnsmpc.terminal import design_terminal_ingredients
-        except ImportError:
-            design_terminal_ingredients = None
-        if design_terminal_ingredients is not None:
-            rec["via"] = "pnsmpc.terminal.design_terminal_ingredients"
-            d = design_terminal_ingredients(model.A, model.B, net.Q_matrix(), net.R_matrix(), net.theta_max,
-                                            net.u_max, structure=structure)
-        else:
-            from lmi import design_terminal
+        from pnsmpc.terminal import design_terminal_ingredients
 
-            rec["via"] = "lmi.design_terminal"
-            state_bound, input_bound = _lmi_constraints(net)
-            M = net.n_areas
-            kw = {"structure": "block", "partition": ([4] * M, [1] * M)} if structure == "diag" else {}
-            d = design_terminal(model.A, model.B, net.Q_matrix(), net.R_matrix(), state_bound=state_bound,
-                                input_bound=input_bound, **kw)
+        rec["via"] = "pnsmpc.terminal.design_terminal_ingredients"
+        # the same design as the sweep's (experiments.runner): room for the largest |u^O|
+        d = design_terminal_ingredients(model.A, model.B, net.Q_matrix(), net.R_matrix(), net.theta_max,
+                                        net.u_max, structure=structure,
+                                        input_margin=np.abs(net.load_profile()).max(axis=0))
     except Exception as exc:
         rec.update(status=f"failed: {type(exc).__name__}: {exc}"[:300], wall_time=time.perf_counter() - t)
         return rec, None
@@ -161,7 +129,7 @@ def bench_variant(net, model, plant, terminal: str, design, steps: int | None) -
         loads = loads[:steps]
     t = time.perf_counter()
     try:
-        with _Quiet():
+        with native_stdout_silenced():
             res = bench_mpc(pb, plant.A, plant.B, plant.L, loads)
     except Exception as exc:
         rec["error"] = f"{type(exc).__name__}: {exc}"[:400]
@@ -393,9 +361,8 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: Sequence[str] = ("sc
     report["machine"]["loadavg_end"] = list(os.getloadavg())
     report["wall_time_s"] = time.perf_counter() - t_start
     plot_mpc(report, out / "mpc_times.png")
-    (out / "bench.json").write_text(json.dumps(report, indent=1, default=_json_default))
-    text = markdown(report)
-    (out / "bench.md").write_text(text + "\n")
+    write_text_atomic(out / "bench.json", json.dumps(report, indent=1, default=_json_default))
+    write_text_atomic(out / "bench.md", markdown(report) + "\n")
     return report
 
 
@@ -426,6 +393,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if any(M < 2 for M in args.sizes):
         ap.error("--sizes: expected integers >= 2")
     scen = [f"scenario{s}" if str(s).isdigit() else str(s) for s in args.scenarios]
+    for name in scen:
+        if name not in SCENARIO_NAMES:
+            ap.error(f"--scenarios: unknown scenario {name!r}: expected one of {', '.join(SCENARIO_NAMES)} or 1 2 3")
+    for case in args.cases:
+        if case.split(":")[0] not in scaling_mod.CASE_KINDS:
+            ap.error(f"--cases: unknown case {case!r}: expected <kind>:<plugins> with kind one of "
+                     f"{', '.join(scaling_mod.CASE_KINDS)}")
     report = run_bench(args.out, quick=args.quick, scenarios=scen, sizes=args.sizes, topologies=args.topologies,
                        cases=args.cases, budget=args.budget, sweep=not args.no_sweep, scaling=not args.no_scaling,
                        log=lambda s: print(s, flush=True))

@@ -38,8 +38,12 @@ from pathlib import Path
 
 import numpy as np
 
+from pnsmpc.netfile import write_text_atomic
+
 DEFAULT_SIZES = (5, 10, 20, 50, 100)
 DEFAULT_TOPOLOGIES = ("ring_chords", "grid")
+#: Kinds of scaling case (``<kind>:<plugins>``): condensed QP, sparse QP, LMI design.
+CASE_KINDS = ("condensed", "sparse", "lmi")
 DEFAULT_CASES = ("condensed:qpoases+daqp", "sparse:hpipm", "sparse:osqp", "sparse:qrqp", "lmi:block")
 DEFAULT_BUDGET = 300.0
 #: the closed loop of one case stops after this many seconds (recorded as fewer steps)
@@ -463,10 +467,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     if any(M < 2 for M in args.sizes):
         ap.error("--sizes: expected integers >= 2")
+    for case in args.cases:
+        if case.split(":")[0] not in CASE_KINDS:
+            ap.error(f"--cases: unknown case {case!r}: expected <kind>:<plugins> with kind one of "
+                     f"{', '.join(CASE_KINDS)}")
+    from pnsmpc import PnsmpcError
+    from pnsmpc.synthetic import synthetic_network
+
+    try:  # the children build these networks: refuse bad settings here, in one line
+        for topology in args.topologies:
+            synthetic_network(min(args.sizes), topology, Tsim=args.Tsim)
+    except PnsmpcError as exc:
+        ap.error(str(exc))
     args.out.mkdir(parents=True, exist_ok=True)
     study = run_scaling(args.sizes, args.topologies, args.schemes, args.cases, args.budget, args.Tsim,
                         progress=lambda r: print(_progress_line(r), flush=True))
-    (args.out / "scaling.json").write_text(json.dumps(study, indent=1))
+    write_text_atomic(args.out / "scaling.json", json.dumps(study, indent=1))
     plot_scaling(study, args.out / "scaling.png")
     print(markdown_scaling(study))
     return 0
