@@ -150,9 +150,12 @@ class CentralizedMpc:
         if ok:
             extras["max_slack"] = max_slack
             if reason == "solver_failed" and max_slack > self.tol_verify:
-                # the exact penalty needed slack: P^N has no feasible point (whatever the
-                # QP solver's own words for it, e.g. DAQP's bare "-1")
-                reason = extras["reason"] = "infeasible"
+                # the penalty needed slack: P^N is infeasible if even the phase-1 LP needs
+                # slack (whatever the QP solver's own words for it, e.g. DAQP's bare "-1");
+                # otherwise rho was too small and the step stays "solver_failed"
+                extras["min_violation"] = self._soft.min_violation(theta)
+                if self.tol_verify < extras["min_violation"] < np.inf:
+                    reason = extras["reason"] = "infeasible"
             return z, reason, "soft_qp", extras
         if self._plan is not None:
             m = self.problem.m

@@ -59,3 +59,23 @@ class SoftQp:
             return False, None, np.inf
         z = np.clip(x[:qp.nz], qp.zlo, qp.zup)  # remove round-off outside the hard bounds
         return True, z, float(x[qp.nz:].max(initial=0.0))
+
+    def min_violation(self, theta: np.ndarray) -> float:
+        """Smallest total slack any input sequence needs at theta (phase-1 LP).
+
+        > 0 certifies that P^N (without the ellipsoid) is infeasible, whatever rho; inf
+        when the LP could not be solved.
+        """
+        qp = self.qp
+        eq = qp.Eeq @ theta
+        b = np.concatenate((qp.b0 + qp.bth @ theta, np.zeros(self._ns), eq, -eq))
+        q = np.concatenate((np.zeros(qp.nz), np.ones(self._q_slack.size)))
+        zero = sp.csc_matrix(self._P.shape)
+        try:
+            sol = clarabel.DefaultSolver(zero, q, self._A, b, self._cones, self._settings).solve()
+        except Exception:  # noqa: BLE001 - no answer means no certificate
+            return np.inf
+        if sol.status not in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
+            return np.inf
+        # the smaller of the primal and dual objectives: the dual one bounds it from below
+        return float(min(sol.obj_val, getattr(sol, "obj_val_dual", sol.obj_val)))
