@@ -12,15 +12,18 @@ Per call ``step(x, load)`` with theta = (x, load):
 4. every answer is verified before it is returned: slacks of all rows and multiplier
    signs at this theta, and the KKT residual (stationarity, equalities) through the
    law's residual matrix computed from the original data when the law is built
-   (residual <= res_bound * max|theta1| <= 1e-8); ``extras["kkt"]`` is the worst one.
+   (residual <= res_bound * max|theta1| <= 1e-8); a solver answer that no law polishes
+   (path ``qp_unpolished``) must pass the KKT conditions with the solver's multipliers
+   (:meth:`CentralizedMpc._kkt_residual`); ``extras["kkt"]`` is the worst residual.
 
 Statuses of :class:`ControlStep` (u is always within the input bounds):
 
 * ``"optimal"``: verified optimum of P^N;
 * ``"infeasible_load"``: uO = Eu @ load (or xO) violates the bounds, so P^N is
   infeasible; u comes from the soft re-solve (:mod:`pnsmpc.fallback`), path ``soft_qp``;
-* ``"infeasible"``: P^N has no feasible point: the QP solver says so, or the exact-penalty
-  soft re-solve needs a nonzero slack; u from the soft re-solve;
+* ``"infeasible"``: P^N has no feasible point: the QP solver says so, or a phase-1 LP
+  (least total slack, :meth:`pnsmpc.fallback.SoftQp.min_violation`) needs slack; u from
+  the soft re-solve;
 * ``"solver_failed"``: no verified answer; u from the soft re-solve;
 * ``"fallback_shifted"``: the soft re-solve failed too; u is the previous plan shifted
   by one step (path ``shifted_plan``);
