@@ -51,8 +51,8 @@ import numpy as np
 
 from experiments import scaling as scaling_mod
 from pnsmpc import SCENARIO_NAMES
+from pnsmpc.atomic import write_text_atomic
 from pnsmpc.native_io import native_stdout_silenced
-from pnsmpc.netfile import write_text_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
 TERMINALS = ("zero", "full", "diag")

@@ -10,8 +10,6 @@ files are written atomically.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -23,6 +21,7 @@ import numpy as np  # noqa: E402
 
 from pnsmpc import Network, SimulationResult  # noqa: E402
 from pnsmpc.area import STATES_PER_AREA  # noqa: E402
+from pnsmpc.atomic import atomic_path  # noqa: E402
 
 OMEGA = 1  # position of d omega in an area's states (dtheta, domega, dPm, dPv)
 STYLES = {"MPCfull": ("tab:blue", "-"), "MPCdiag": ("tab:orange", "--"), "MPCzero": ("tab:green", ":")}
@@ -96,14 +95,9 @@ def plot_scenario(network: Network, results: Sequence[SimulationResult], path: P
     fig.suptitle(f"{network.name}, discretization {scheme} (red lines: load steps)")
     # fixed margins: tight_layout costs about as much as drawing the whole figure
     fig.subplots_adjust(left=0.25 / M + 0.03, right=0.99, bottom=0.07, top=0.92, wspace=0.35, hspace=0.12)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=100, format="png")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=100, format="png")
     finally:
         plt.close(fig)
     return path

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pnsmpc.netfile import write_text_atomic
+from pnsmpc.atomic import write_text_atomic
 
 DEFAULT_SIZES = (5, 10, 20, 50, 100)
 DEFAULT_TOPOLOGIES = ("ring_chords", "grid")

@@ -31,8 +31,14 @@ from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_complet
 from pathlib import Path
 
 from experiments.report import console_text, write_reports
-from experiments.runner import (DISCRETIZATION_NAMES, MPC_NAMES, ExperimentOutcome, ExperimentSpec, failed_outcome,
-                                run_experiment)
+from experiments.runner import (
+    DISCRETIZATION_NAMES,
+    MPC_NAMES,
+    ExperimentOutcome,
+    ExperimentSpec,
+    failed_outcome,
+    run_experiment,
+)
 from pnsmpc import SCENARIO_NAMES, NetworkFileError, load_scenario, read_network, save_mat
 
 _COST = {"full": 0, "diag": 1, "zero": 2}  # submission rank in a process pool

@@ -33,11 +33,11 @@ the field, what was expected and what was found. Unknown keys are errors.
 from __future__ import annotations
 
 import os
-import tempfile
 import tomllib
 from pathlib import Path
 from typing import Any
 
+from pnsmpc.atomic import write_text_atomic
 from pnsmpc.errors import NetworkError, NetworkFileError
 from pnsmpc.network import Area, LoadStep, MpcSettings, Network, TieLine
 
@@ -218,15 +218,3 @@ def network_to_text(network: Network) -> str:
 def write_network(network: Network, path: str | os.PathLike) -> None:
     """Write a network description file atomically (no half-written file survives)."""
     write_text_atomic(Path(path), network_to_text(network))
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

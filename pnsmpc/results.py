@@ -10,14 +10,13 @@ Simulink models can load it, plus pnsmpc's own per-step ``status``, ``path`` and
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import scipy.io as sio
 
+from pnsmpc.atomic import atomic_path
 from pnsmpc.errors import ResultFileError
 
 SETUP_NAMES = ("Ac", "Bc", "Lc", "Cc", "Dc", "A", "B", "L", "C", "D", "Q", "R", "S")
@@ -126,15 +125,8 @@ def save_mat(result: SimulationResult, path: str | os.PathLike) -> None:
         Target file; written through a temporary file in the same folder, so an
         interrupted write leaves no partial file.
     """
-    target = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         sio.savemat(tmp, result_to_mat_dict(result), do_compression=True, oned_as="column")
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _get(data: dict, name: str, path: str) -> Any:

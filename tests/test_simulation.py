@@ -124,3 +124,21 @@ def test_load_mat_reports_missing_variable(tmp_path):
     sio.savemat(tmp_path / "bad.mat", {"eta": 1.0})
     with pytest.raises(ResultFileError, match=r"bad\.mat: variable 'x' is missing"):
         load_mat(tmp_path / "bad.mat")
+
+
+def test_atomic_writes_leave_ordinary_permissions_and_no_partial_file(tmp_path):
+    import os
+
+    from pnsmpc.atomic import atomic_path, write_text_atomic
+
+    old = os.umask(0o022)
+    try:
+        write_text_atomic(tmp_path / "a.txt", "hello")
+        assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o644
+        with pytest.raises(RuntimeError):
+            with atomic_path(tmp_path / "b.txt") as tmp:
+                open(tmp, "w").write("half")
+                raise RuntimeError("interrupted")
+    finally:
+        os.umask(old)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt"]
