@@ -40,7 +40,13 @@ class SoftQp:
         self._q_slack = np.full(ns + ne, self.rho)
         self._cones = [clarabel.NonnegativeConeT(self._A.shape[0])]
         self._settings = clarabel_settings(tol=1e-10)
+        self._settings.presolve_enable = False  # keeps the data updatable
         self._ns, self._ne = ns, ne
+        # built once, on the data at theta = 0 (its equilibration is then representative);
+        # each solve only updates q and b
+        b0 = np.concatenate((qp.b0, np.zeros(ns + 2 * ne)))
+        self._solver = clarabel.DefaultSolver(self._P, np.concatenate((np.zeros(nz), self._q_slack)), self._A,
+                                              b0, self._cones, self._settings)
 
     def solve(self, theta: np.ndarray):
         """Return (ok, z, max_slack) of the soft problem at theta."""
@@ -50,8 +56,10 @@ class SoftQp:
         b = np.concatenate((b_rows, np.zeros(self._ns), eq, -eq))
         q = np.concatenate((qp.F @ theta, self._q_slack))
         try:
-            sol = clarabel.DefaultSolver(self._P, q, self._A, b, self._cones,
-                                         self._settings).solve()
+            self._solver.update(q=q, b=b)
+            sol = self._solver.solve()
+            if sol.status != clarabel.SolverStatus.Solved:  # the reused setup may scale badly: retry fresh
+                sol = clarabel.DefaultSolver(self._P, q, self._A, b, self._cones, self._settings).solve()
         except Exception:  # noqa: BLE001 - any solver failure means "no soft solution"
             return False, None, np.inf
         x = np.array(sol.x)

@@ -61,6 +61,11 @@ class EllipsoidSocp:
         self._P = sp.csc_matrix(np.triu(qp.H))
         self._cones = [clarabel.NonnegativeConeT(r), clarabel.SecondOrderConeT(pb.n + 1)]
         self._settings = clarabel_settings()
+        self._settings.presolve_enable = False  # keeps the data updatable
+        # built once, on the data at theta = 0 (its equilibration is then representative);
+        # each solve only updates q and b (P, A and the cones never change)
+        b0 = np.concatenate((qp.b0, [np.sqrt(self.level)], np.zeros(pb.n)))
+        self._solver = clarabel.DefaultSolver(self._P, np.zeros(nz), self._A, b0, self._cones, self._settings)
         self.TST = qp.T.T @ pb.S @ qp.T
 
     def terminal_value(self, z: np.ndarray, theta: np.ndarray) -> float:
@@ -71,9 +76,11 @@ class EllipsoidSocp:
         qp = self.qp
         b = np.concatenate((qp.b0 + qp.bth @ theta, [np.sqrt(self.level)],
                             self.Lc.T @ (qp.Tth @ theta)))
-        solver = clarabel.DefaultSolver(self._P, qp.F @ theta, self._A, b, self._cones,
-                                        self._settings)
-        sol = solver.solve()
+        q = qp.F @ theta
+        self._solver.update(q=q, b=b)
+        sol = self._solver.solve()
+        if sol.status != clarabel.SolverStatus.Solved:  # the reused setup may scale badly: retry fresh
+            sol = clarabel.DefaultSolver(self._P, q, self._A, b, self._cones, self._settings).solve()
         status = str(sol.status)
         if sol.status != clarabel.SolverStatus.Solved:  # not AlmostSolved
             return SocpResult(False, None, False, status)
