@@ -28,10 +28,7 @@ class AffineLaw:
     """The affine KKT solution of one active set."""
 
     W: tuple[int, ...]
-    P: np.ndarray  # (nz + r + ne + |W|, nth + 1): stacked [z; slack; nu; lam_W] maps
-    C: np.ndarray  # (ne + |W|, nz) active constraint matrix (for the verification)
-    idx: np.ndarray  # W as an index array
-    Pc: np.ndarray  # rows [z; nu; slack; lam_W] of the law, for the per-step check
+    Pc: np.ndarray  # rows [z; nu; slack; lam_W] as affine maps of theta1 = (theta, 1)
     res_bound: float  # max-norm of the law's KKT residual matrix (stationarity/h, equalities)
 
 
@@ -93,7 +90,6 @@ class ActiveSetMap:
             return None
         Mz = sol[:nz]
         Ms = np.hstack((qp.bth, qp.b0[:, None])) - qp.Ain @ Mz
-        P = np.vstack((Mz, Ms, sol[nz:]))
         # KKT residual of the law as a matrix, from the original (unfactorized) data: the
         # residual at any theta is bounded by res_bound * max|theta1|
         h = max(1.0, np.abs(qp.H).max())
@@ -102,8 +98,7 @@ class ActiveSetMap:
         res_bound = max(np.abs(Rs).sum(axis=1).max() / h,
                         np.abs(Re).sum(axis=1).max(initial=0.0))
         Pc = np.vstack((Mz, sol[nz:nz + ne], Ms, sol[nz + ne:]))
-        return AffineLaw(W=W, P=np.ascontiguousarray(P), C=np.ascontiguousarray(C), idx=idx,
-                         Pc=np.ascontiguousarray(Pc), res_bound=float(res_bound))
+        return AffineLaw(W=W, Pc=np.ascontiguousarray(Pc), res_bound=float(res_bound))
 
     def check(self, law: AffineLaw, theta1: np.ndarray, tol: float):
         """Evaluate and verify the law at theta1: (ok, z, worst residual).
