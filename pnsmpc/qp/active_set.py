@@ -90,7 +90,8 @@ class ActiveSetMap:
         qp, rows = self.qp, self.qp.rows
         nz, nth, ne = qp.nz, qp.nth, qp.ne
         idx = np.array(W, dtype=int)
-        C = np.vstack((qp.Aeq, rows.Ain[idx]))
+        Ain_W, bth_W = rows.take(idx)
+        C = np.vstack((qp.Aeq, Ain_W))
         nc = C.shape[0]
         if nc > nz:
             return None
@@ -100,7 +101,7 @@ class ActiveSetMap:
         rhs[:nz, nth] = -qp.f
         rhs[nz:nz + ne, :nth] = qp.Eeq
         rhs[nz:nz + ne, nth] = qp.beq
-        rhs[nz + ne:, :nth] = rows.bth[idx]
+        rhs[nz + ne:, :nth] = bth_W
         rhs[nz + ne:, nth] = rows.b0[idx]
         with warnings.catch_warnings():  # an exactly singular K (dependent rows) is refused below
             warnings.simplefilter("ignore", sla.LinAlgWarning)
@@ -111,7 +112,6 @@ class ActiveSetMap:
         if not np.all(np.isfinite(sol)):
             return None
         Mz = sol[:nz]
-        Ms = self._slacks(Mz)
         # KKT residual of the law as a matrix, from the original (unfactorized) data: the
         # residual at any theta is bounded by res_bound * max|theta1|
         h = max(1.0, np.abs(qp.H).max())
@@ -123,17 +123,11 @@ class ActiveSetMap:
             # dependent active rows (a numerically singular K) or a law too inaccurate to
             # verify anywhere (max|theta1| >= 1): no law
             return None
-        Pc = np.vstack((Mz, sol[nz:nz + ne], Ms, sol[nz + ne:]))
-        return AffineLaw(Pc=np.ascontiguousarray(Pc), res_bound=float(res_bound))
-
-    def _slacks(self, Mz: np.ndarray) -> np.ndarray:
-        """Slacks b0 + bth theta - Ain z of all rows as affine maps of theta1 (z = Mz theta1);
-        the bound rows by indexing, the general rows by one product."""
-        rows, nb = self.qp.rows, self.qp.rows.n_bound
-        Ms = np.hstack((rows.bth, rows.b0[:, None]))
-        Ms[:nb] -= rows.sign[:nb, None] * Mz[rows.source[:nb]]
-        Ms[nb:] -= rows.Ain[nb:] @ Mz
-        return Ms
+        c0, r = nz + ne, rows.count
+        Pc = np.empty((c0 + r + nc - ne, nth + 1))  # [z; nu; slack; lam_W], filled in place
+        Pc[:nz], Pc[nz:c0], Pc[c0 + r:] = Mz, sol[nz:c0], sol[c0:]
+        rows.slack_map(Mz, out=Pc[c0:c0 + r])
+        return AffineLaw(Pc=Pc, res_bound=float(res_bound))
 
     def check(self, law: AffineLaw, theta1: np.ndarray, tol: float) -> LawValue:
         """Evaluate and verify the law at theta1.

@@ -135,7 +135,7 @@ def active_rows(qp: ParametricQp, z, lam_x, lam_a, theta, tol_lam: float = ACTIV
     lam = np.concatenate((lam_x, lam_a[:qp.ng]))[rows.source] * rows.sign
     cand = np.flatnonzero(lam > tol_lam * scale)
     if cand.size:
-        slack = rows.b0[cand] + rows.bth[cand] @ theta - rows.Ain[cand] @ z
+        slack = rows.slack(z, theta, cand)
         cand = cand[slack <= tol_slack * (1.0 + np.abs(rows.b0[cand]))]
     return tuple(int(r) for r in cand)
 
@@ -143,5 +143,5 @@ def active_rows(qp: ParametricQp, z, lam_x, lam_a, theta, tol_lam: float = ACTIV
 def tight_rows(qp: ParametricQp, z, theta, tol_slack: float = TIGHT_SLACK_TOL) -> tuple[int, ...]:
     """One-sided rows whose slack at z is <= ``tol_slack * (1 + |b0|)``."""
     rows = qp.rows
-    slack = rows.b0 + rows.bth @ theta - rows.Ain @ z
+    slack = rows.slack(z, theta)
     return tuple(int(r) for r in np.flatnonzero(slack <= tol_slack * (1.0 + np.abs(rows.b0))))

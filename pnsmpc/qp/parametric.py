@@ -44,15 +44,18 @@ def _array(name: str, value, shape: tuple[int, ...], *, finite: bool = True) -> 
     return arr
 
 
-@dataclass
 class OneSidedRows:
     """The inequalities of a :class:`ParametricQp` as rows ``Ain z <= b0 + bth theta``.
 
+    Held as an index map, not as dense copies: a bound row is ``sign * e_j`` (zero in
+    ``bth``), a general row is ``sign * A[i]`` (``sign * Ath[i]`` in ``bth``), with ``A`` and
+    ``Ath`` those of the QP (shared, not copied). :meth:`take`, :meth:`product`,
+    :meth:`slack` work on that map; the dense :attr:`Ain` and :attr:`bth` are built on
+    first access (kept for callers that need the matrices).
+
     Attributes
     ----------
-    Ain : ndarray, shape (r, nz)
     b0 : ndarray, shape (r,)
-    bth : ndarray, shape (r, nth)
     n_bound : int
         The first ``n_bound`` rows are the simple bounds.
     source : ndarray of int, shape (r,)
@@ -62,16 +65,93 @@ class OneSidedRows:
         +1 for an upper side, -1 for a lower side.
     """
 
-    Ain: np.ndarray
-    b0: np.ndarray
-    bth: np.ndarray
-    n_bound: int
-    source: np.ndarray
-    sign: np.ndarray
+    def __init__(self, A: np.ndarray, Ath: np.ndarray, b0: np.ndarray, n_bound: int, source: np.ndarray,
+                 sign: np.ndarray) -> None:
+        self._A, self._Ath = A, Ath
+        self.nz, self.nth = A.shape[1], Ath.shape[1]
+        self.b0, self.n_bound, self.source, self.sign = b0, int(n_bound), source, sign
 
     @property
     def count(self) -> int:
-        return self.Ain.shape[0]
+        """Number of one-sided rows r."""
+        return self.b0.shape[0]
+
+    def _split(self, idx) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(all rows, positions of the bound rows, positions of the general rows) of ``idx``."""
+        rows = np.arange(self.count) if idx is None else np.asarray(idx, dtype=int).reshape(-1)
+        bound = rows < self.n_bound
+        return rows, np.flatnonzero(bound), np.flatnonzero(~bound)
+
+    def take(self, idx) -> tuple[np.ndarray, np.ndarray]:
+        """Dense ``(Ain[idx], bth[idx])``, the values of the rows' one-sided form."""
+        rows, b, g = self._split(idx)
+        Ain = np.zeros((rows.size, self.nz))
+        bth = np.zeros((rows.size, self.nth))
+        rb, rg = rows[b], rows[g]
+        Ain[b[self.sign[rb] < 0]] = -0.0  # as sign * e_j: a lower side has -0.0 off its entry
+        Ain[b, self.source[rb]] = self.sign[rb]
+        s = self.sign[rg][:, None]
+        Ain[g] = s * self._A[self.source[rg] - self.nz]
+        bth[g] = s * self._Ath[self.source[rg] - self.nz]
+        return Ain, bth
+
+    def product(self, z: np.ndarray, idx=None) -> np.ndarray:
+        """``Ain[idx] @ z`` (all rows when idx is None); z of shape (nz,) or (nz, k).
+
+        All rows: the bound rows by indexing and the general ones from one product ``A @ z``;
+        a subset: by its dense rows (:meth:`take`).
+        """
+        if idx is not None:
+            return self.take(idx)[0] @ z
+        nb = self.n_bound
+        out = np.empty((self.count,) + z.shape[1:])
+        out[:nb] = _signed(self.sign[:nb], z[self.source[:nb]])
+        out[nb:] = _signed(self.sign[nb:], (self._A @ z)[self.source[nb:] - self.nz])
+        return out
+
+    def shift(self, theta: np.ndarray, idx=None) -> np.ndarray:
+        """``bth[idx] @ theta`` (all rows when idx is None); theta of shape (nth,) or (nth, k)."""
+        if idx is not None:
+            return self.take(idx)[1] @ theta
+        nb = self.n_bound
+        out = np.zeros((self.count,) + theta.shape[1:])
+        out[nb:] = _signed(self.sign[nb:], (self._Ath @ theta)[self.source[nb:] - self.nz])
+        return out
+
+    def slack(self, z: np.ndarray, theta: np.ndarray, idx=None) -> np.ndarray:
+        """``b0[idx] + bth[idx] @ theta - Ain[idx] @ z`` (all rows when idx is None)."""
+        if idx is None:
+            return self.b0 + self.shift(theta) - self.product(z)
+        Ain, bth = self.take(idx)
+        return self.b0[np.asarray(idx, dtype=int)] + bth @ theta - Ain @ z
+
+    def slack_map(self, Mz: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """The slacks of all rows as an affine map of theta1 = (theta, 1) when z = Mz theta1:
+        ``[bth, b0] - Ain @ Mz``, shape (r, nth + 1) (written into ``out`` when given)."""
+        nb, nz = self.n_bound, self.nz
+        out = np.empty((self.count, self.nth + 1)) if out is None else out
+        out[:nb, :-1] = 0.0
+        out[:, -1] = self.b0
+        out[:nb] -= self.sign[:nb, None] * Mz[self.source[:nb]]
+        gi, s = self.source[nb:] - nz, self.sign[nb:, None]
+        out[nb:, :-1] = s * self._Ath[gi]
+        out[nb:] -= s * (self._A @ Mz)[gi]
+        return out
+
+    @cached_property
+    def Ain(self) -> np.ndarray:
+        """Dense ``Ain``, shape (r, nz) (built on first access; prefer :meth:`take` / :meth:`product`)."""
+        return self.take(None)[0]
+
+    @cached_property
+    def bth(self) -> np.ndarray:
+        """Dense ``bth``, shape (r, nth) (built on first access; prefer :meth:`take` / :meth:`shift`)."""
+        return self.take(None)[1]
+
+
+def _signed(sign: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``sign * values`` row-wise (sign of shape (k,), values (k,) or (k, c))."""
+    return sign * values if values.ndim == 1 else sign[:, None] * values
 
 
 @dataclass
@@ -161,24 +241,21 @@ class ParametricQp:
     # ------------------------------------------------------------------ derived data
     @cached_property
     def rows(self) -> OneSidedRows:
-        """The inequalities as one-sided rows (built on first use)."""
-        nz, nth = self.nz, self.nth
-        eye = np.eye(nz)
-        a, b0, bth, src, sign = [], [], [], [], []
-        zero = np.zeros(nth)
-        for j in range(nz):
-            for s, bound in ((1.0, self.ubz[j]), (-1.0, -self.lbz[j])):
-                if np.isfinite(bound):
-                    a.append(s * eye[j]); b0.append(bound); bth.append(zero); src.append(j); sign.append(s)
-        n_bound = len(a)
-        for i in range(self.ng):
-            for s, bound in ((1.0, self.uba[i]), (-1.0, -self.lba[i])):
-                if np.isfinite(bound):
-                    a.append(s * self.A[i]); b0.append(bound); bth.append(s * self.Ath[i])
-                    src.append(nz + i); sign.append(s)
-        return OneSidedRows(Ain=np.array(a).reshape(-1, nz), b0=np.array(b0, dtype=float),
-                            bth=np.array(bth).reshape(-1, nth), n_bound=n_bound,
-                            source=np.array(src, dtype=int), sign=np.array(sign, dtype=float))
+        """The inequalities as one-sided rows (an index map, built on first use).
+
+        Order: per bound j, its upper then its lower side; then per general row i, its upper
+        then its lower side; finite sides only.
+        """
+        nz = self.nz
+        b0, src, sign = [], [], []
+        for offset, lo, up in ((0, self.lbz, self.ubz), (nz, self.lba, self.uba)):
+            bound = np.stack((up, -lo), axis=1).reshape(-1)  # (upper, lower) per constraint
+            keep = np.flatnonzero(np.isfinite(bound))
+            b0.append(bound[keep])
+            src.append(offset + keep // 2)
+            sign.append(np.where(keep % 2 == 0, 1.0, -1.0))
+        return OneSidedRows(self.A, self.Ath, b0=np.concatenate(b0), n_bound=b0[0].size,
+                            source=np.concatenate(src).astype(int), sign=np.concatenate(sign))
 
     def check_theta(self, theta) -> np.ndarray:
         """theta as a float vector of size nth, finite (QpDataError otherwise)."""

@@ -46,7 +46,8 @@ class VerifiedQpSolver:
     tol : float
         Verification tolerance.
     options : dict, optional
-        Overrides of the plugin's options.
+        Overrides of the plugin's options (checked by CasADi when the plugin is built, at
+        the first solve that needs it).
     polish_first : bool
         True (default): a plugin answer is polished by the law of its active set (built and
         cached) before its own point is considered; False: the plugin's point is accepted
@@ -61,15 +62,25 @@ class VerifiedQpSolver:
         self.polish_first = bool(polish_first)
         self.solver_name = DEFAULT_QP_SOLVER if solver == "auto" else check_solver_name(solver)
         self.map = ActiveSetMap(qp, cache_size=cache_size, max_residual=tol)
-        self.backend = ConicBackend(qp, self.solver_name, options)
+        self._options = options
+        self._backend: ConicBackend | None = None
         self.max_law_tries = int(max_law_tries)
         self.tol = float(tol)
         self.map.law(())  # the unconstrained law is the first guess
 
+    @property
+    def backend(self) -> ConicBackend:
+        """The ``casadi.conic`` plugin, built on first use (the first call that needs it):
+        its dense copies of H and [A; Aeq] are made only if a cached law does not answer."""
+        if self._backend is None:
+            self._backend = ConicBackend(self.qp, self.solver_name, self._options)
+        return self._backend
+
     def reset(self) -> None:
         """A real reset: no cached law (but the unconstrained one), no warm start, a fresh
         qpOASES instance; the next solves are those of a new solver."""
-        self.backend.reset()
+        if self._backend is not None:
+            self._backend.reset()
         self.map.clear()
         self.map.law(())
 
