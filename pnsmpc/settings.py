@@ -13,7 +13,8 @@ __all__ = [
     "CLARABEL_TOL", "DEFAULT_QP_SOLVER", "LAW_CACHE_SIZE", "MAX_LAW_TRIES", "PD_TOL",
     "PLUGIN_OPTIONS", "POLISH_ACCEPT_TOL", "POLISH_ITERATIONS", "POLISH_TOL", "PSD_TOL",
     "SIGN_TOL", "SOFT_CLARABEL_TOL", "SOFT_PENALTY", "SOFT_QP_SOLVER", "SOFT_QUADRATIC",
-    "SOFT_VERIFIED_MAX_VARIABLES", "SYMMETRY_ATOL", "SYMMETRY_RTOL",
+    "SOFT_VERIFIED_MAX_VARIABLES", "SOFT_WARM_SETS", "SOFT_WARM_SIMILARITY",
+    "SYMMETRY_ATOL", "SYMMETRY_RTOL",
     "TERMINAL_LEVEL_RTOL", "TIGHT_SLACK_TOL", "VERIFY_TOL",
 ]
 
@@ -74,6 +75,11 @@ SOFT_QP_SOLVER = "daqp"
 
 #: above this many soft variables (z and slacks) the dense laws cost too much: Clarabel
 SOFT_VERIFIED_MAX_VARIABLES = 2000
+#: working sets of earlier soft answers kept as warm starts of the soft dual active-set solver
+SOFT_WARM_SETS = 16
+#: ... the one used is the most similar (Jaccard index of the rows violated at the
+#: unconstrained optimum), when at least SOFT_WARM_SIMILARITY; otherwise a cold start
+SOFT_WARM_SIMILARITY = 0.7
 
 # --------------------------------------------------------------------------- Clarabel (SOCP)
 #: Clarabel's tol_gap_abs = tol_gap_rel = tol_feas for the ellipsoid SOCP (absolute/relative

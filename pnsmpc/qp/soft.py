@@ -11,11 +11,15 @@ and x(N) = xO are soft; for the ellipsoidal terminal the ellipsoid is dropped (i
 is kept).
 
 The soft problem is itself a ParametricQp in v = (z, s, t) (s: one slack per general
-row, shared by its two sides; t: one per equality) solved by a :class:`~pnsmpc.qp.verified.VerifiedQpSolver`
-(cached affine laws, DAQP, polishing, KKT verification), so a soft answer is verified like
-any other. Above :data:`pnsmpc.settings.SOFT_VERIFIED_MAX_VARIABLES` soft variables, or
-when the verified solve fails, Clarabel solves it instead (interior point, to its
-tolerance). The phase-1 LP (least total slack) that certifies infeasibility is solved by
+row, shared by its two sides; t: one per equality). It is solved (method ``"auto"``) by
+:class:`~pnsmpc.qp.soft_dual.SoftDualSolver`, a dual active-set method that keeps the zero
+slacks out of its working set, warm-started from the most similar of the last
+:data:`pnsmpc.settings.SOFT_WARM_SETS` answers (the one whose rows violated at the
+unconstrained optimum overlap most); its answer is KKT-verified on the soft QP. When it
+fails (or with method ``"daqp"``) a :class:`~pnsmpc.qp.verified.VerifiedQpSolver` (cached
+affine laws, DAQP, KKT verification) solves it, so a soft answer is verified like any other.
+Above :data:`pnsmpc.settings.SOFT_VERIFIED_MAX_VARIABLES` soft variables, or when both
+fail, Clarabel solves it instead (interior point, to its tolerance). The phase-1 LP (least total slack) that certifies infeasibility is solved by
 Clarabel (smaller of its primal and dual objectives).
 """
 
@@ -30,13 +34,15 @@ import scipy.sparse as sp
 from pnsmpc.qp.parametric import ParametricQp, QpDataError
 from pnsmpc.qp.solution import QpSolution
 from pnsmpc.qp.socp import clarabel_settings, clarabel_solve
+from pnsmpc.qp.soft_dual import SoftDualSolver
 from pnsmpc.qp.verified import VerifiedQpSolver
 from pnsmpc.settings import (SOFT_CLARABEL_TOL, SOFT_PENALTY, SOFT_QP_SOLVER, SOFT_QUADRATIC,
-                             SOFT_VERIFIED_MAX_VARIABLES, VERIFY_TOL)
+                             SOFT_VERIFIED_MAX_VARIABLES, SOFT_WARM_SETS, SOFT_WARM_SIMILARITY,
+                             VERIFY_TOL)
 
 __all__ = ["SOFT_METHODS", "SoftQp", "SoftSolution", "soften"]
 
-SOFT_METHODS = ("auto", "clarabel")
+SOFT_METHODS = ("auto", "daqp", "clarabel")
 
 
 def soften(qp: ParametricQp, rho: float, quadratic: float = 0.0, *, keep_cost: bool = True) -> ParametricQp:
@@ -92,9 +98,11 @@ class SoftQp:
         Exact penalty (:data:`pnsmpc.settings.SOFT_PENALTY`).
     tol : float
         Verification tolerance.
-    method : {"auto", "clarabel"}
-        ``"auto"``: the verified layer up to :data:`pnsmpc.settings.SOFT_VERIFIED_MAX_VARIABLES`
-        soft variables (Clarabel when it fails); ``"clarabel"``: Clarabel only.
+    method : {"auto", "daqp", "clarabel"}
+        ``"auto"``: the soft dual active-set solver, then the verified layer (DAQP), up to
+        :data:`pnsmpc.settings.SOFT_VERIFIED_MAX_VARIABLES` soft variables (Clarabel when
+        both fail); ``"daqp"``: the verified layer only (then Clarabel); ``"clarabel"``:
+        Clarabel only.
     """
 
     def __init__(self, qp: ParametricQp, rho: float = SOFT_PENALTY, tol: float = VERIFY_TOL,
@@ -107,15 +115,44 @@ class SoftQp:
         self.quadratic = SOFT_QUADRATIC * max(1.0, float(np.abs(qp.H).max(initial=0.0)))
         self.soft = soften(qp, self.rho, self.quadratic)
         self.phase1 = soften(qp, 1.0, keep_cost=False)
-        use_layer = method == "auto" and self.soft.nz <= SOFT_VERIFIED_MAX_VARIABLES
-        self._verified = (VerifiedQpSolver(self.soft, SOFT_QP_SOLVER, tol=tol, polish_first=False)
-                          if use_layer else None)
+        self._use_layer = method != "clarabel" and self.soft.nz <= SOFT_VERIFIED_MAX_VARIABLES
+        self._dual = None
+        if method == "auto" and self._use_layer:
+            try:
+                self._dual = SoftDualSolver(qp, self.soft, self.rho, self.quadratic, tol=tol)
+            except QpDataError:  # H not positive definite: the verified layer alone
+                self._dual = None
+        self._verified: VerifiedQpSolver | None = None  # built on first need
+        self._warm: list[tuple[np.ndarray, tuple]] = []  # (rows violated at the start, (W, free)), newest first
         self._clarabel: dict = {}
 
     def reset(self) -> None:
         """Forget the cached laws and warm starts."""
         if self._verified is not None:
             self._verified.reset()
+        self._warm.clear()
+
+    def _layer(self) -> VerifiedQpSolver:
+        if self._verified is None:
+            self._verified = VerifiedQpSolver(self.soft, SOFT_QP_SOLVER, tol=self.tol, polish_first=False)
+        return self._verified
+
+    def _dual_solve(self, theta: np.ndarray) -> QpSolution:
+        """The dual active-set solver from the most similar earlier answer (see the module docstring)."""
+        pattern = self._dual.start_violations(theta)
+        warm, best = None, -1.0
+        for other, ws in self._warm:
+            union = np.count_nonzero(pattern | other)
+            score = np.count_nonzero(pattern & other) / union if union else 1.0
+            if score > best:
+                warm, best = ws, score
+        if best < SOFT_WARM_SIMILARITY:
+            warm = None  # a dissimilar working set costs more iterations than a cold start
+        sol = self._dual.solve(theta, warm)
+        if sol.found:
+            self._warm.insert(0, (pattern, sol.extras["working_set"]))
+            del self._warm[SOFT_WARM_SETS:]
+        return sol
 
     def _clarabel_solve(self, which: int, theta: np.ndarray):
         """Clarabel on the soft problem (0) or the phase-1 LP (1); its solution object."""
@@ -135,12 +172,13 @@ class SoftQp:
     def solve(self, theta: np.ndarray) -> SoftSolution:
         """The soft problem at theta: verified when possible, else Clarabel's point."""
         nz = self.qp.nz
-        if self._verified is not None:
-            sol = self._verified.solve(theta)
-            if sol.found:
-                z = np.clip(sol.z[:nz], self.qp.lbz, self.qp.ubz)
-                return SoftSolution(True, z, float(sol.z[nz:].max(initial=0.0)), True, sol.kkt,
-                                    np.maximum(sol.lam_a, 0.0), sol)
+        sol = self._dual_solve(theta) if self._dual is not None else None
+        if self._use_layer and (sol is None or not sol.found):
+            sol = self._layer().solve(theta)
+        if sol is not None and sol.found:
+            z = np.clip(sol.z[:nz], self.qp.lbz, self.qp.ubz)
+            return SoftSolution(True, z, float(sol.z[nz:].max(initial=0.0)), True, sol.kkt,
+                                np.maximum(sol.lam_a, 0.0), sol)
         res = self._clarabel_solve(0, theta)
         x = np.array(res.x)
         if res.status != clarabel.SolverStatus.Solved or not np.all(np.isfinite(x)):

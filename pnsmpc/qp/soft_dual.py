@@ -1,0 +1,349 @@
+"""The exact-penalty soft QP of :mod:`pnsmpc.qp.soft` by a dual active-set method in z.
+
+The soft problem (:func:`pnsmpc.qp.soft.soften`) of a QP with H positive definite::
+
+    min  1/2 z'H z + g(theta)'z + sum_i (rho s_i + c/2 s_i^2)
+    s.t. lbz <= z <= ubz                              (hard)
+         a_k'z - s_sigma(k) <= b_k(theta)             (soft rows: the two sides of a general
+         s >= 0                                         row, of an equality, share one slack)
+
+is solved by Goldfarb & Idnani's dual active-set method on the *full* problem in v = (z, s),
+but with the slack bounds s_i >= 0 eliminated from the working set: a slack is either
+*fixed* (its bound active, s_i = 0, multiplier mu_i = rho - sum of the multipliers of its
+active rows, >= 0) or *free* (s_i = -(rho - sum ...)/c, >= 0). All slacks fixed and no row
+active is dual feasible (mu = rho) and is the start, so the working set W holds only the
+active z bounds and soft rows (a few dozen on scenario 2, against ~130 rows with the slack
+bounds, which made the general loop 4x slower and left residuals ~1e-5 at multipliers ~1e6).
+
+With the free slacks F, the dual Hessian of the rows is ``M_F = A H^-1 A' + (1/c) sum_{i in
+F} u_i u_i'`` (u_i: the rows of slack i): freeing or fixing a slack is a rank-one change of
+M_F, applied to the Schur complement's inverse by Sherman-Morrison. Each step adds the most
+violated constraint (a row, or the bound of a free slack that went negative) along the dual
+path; a row whose multiplier reaches zero is dropped, a fixed slack whose mu_i reaches zero
+is freed. The Schur complement updates by bordering are those of the sparse MPC's solver
+(:class:`pnsmpc.control.sparse_qp._WorkingSet`).
+
+The final working set's multipliers are recomputed from scratch with one refinement step,
+mapped to v = (z, s, t) and CasADi's convention of the soft QP, and verified by its
+:meth:`~pnsmpc.qp.parametric.ParametricQp.kkt_residual`: only a verified answer is
+``"optimal"``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.linalg as sla
+
+from pnsmpc.control.sparse_qp import DEPENDENCE_TOL, FEASIBILITY_TOL, _WorkingSet
+from pnsmpc.qp.parametric import ParametricQp, QpDataError
+from pnsmpc.qp.solution import QpSolution
+from pnsmpc.settings import VERIFY_TOL
+
+__all__ = ["SoftDualSolver"]
+
+#: the multipliers are recomputed from scratch when an active row's value drifts from zero
+#: by more than DRIFT_TOL * max(1, max|row values at the start|)
+DRIFT_TOL = 1e-11
+
+
+class SoftDualSolver:
+    """Dual active-set solver of the soft QP of ``qp`` (see the module docstring).
+
+    Parameters
+    ----------
+    qp : ParametricQp
+        The hard QP, H positive definite (:class:`QpDataError` otherwise).
+    soft : ParametricQp
+        Its soft QP ``soften(qp, rho, quadratic)`` (the answer is verified on it).
+    rho, quadratic : float
+        The penalty rho and c > 0 of ``soft``.
+    tol : float
+        Verification tolerance.
+    max_iterations : int, optional
+        Steps per solve; default ``2 * (rows + slacks) + 50``.
+    """
+
+    def __init__(self, qp: ParametricQp, soft: ParametricQp, rho: float, quadratic: float,
+                 tol: float = VERIFY_TOL, max_iterations: int | None = None) -> None:
+        if not quadratic > 0:
+            raise QpDataError(f"quadratic is {quadratic} but should be > 0")
+        try:
+            chol = sla.cho_factor(qp.H, lower=True, check_finite=False)
+        except np.linalg.LinAlgError as exc:
+            raise QpDataError(f"H ({qp.nz} x {qp.nz}) should be positive definite: {exc}") from exc
+        self.qp, self.soft, self.tol = qp, soft, float(tol)
+        self.rho, self.c = float(rho), float(quadratic)
+        A, b0, bth, self.slack, self._n_hard, self._bound_var, self._bound_sign = _soft_rows(qp)
+        self.n_rows, self.n_slack = b0.size, qp.ng + qp.ne
+        self._A, self._b0, self._bth = A, b0, bth
+        self._HiAt = sla.cho_solve(chol, A.T, check_finite=False)  # H^-1 A'
+        Mz = A @ self._HiAt
+        self._Mz = 0.5 * (Mz + Mz.T)
+        self._Z0 = -sla.cho_solve(chol, np.hstack((qp.F, qp.f[:, None])), check_finite=False)
+        self._Y0 = A @ self._Z0 - np.hstack((bth, b0[:, None]))  # a_k'z0 - b_k, of theta1
+        soft_rows = np.flatnonzero(self.slack >= 0)
+        self._members = [soft_rows[self.slack[soft_rows] == i] for i in range(self.n_slack)]
+        self.max_iterations = (2 * (self.n_rows + self.n_slack) + 50 if max_iterations is None
+                               else int(max_iterations))
+
+    # ------------------------------------------------------------------ the working set
+    def _column(self, k: int, free: np.ndarray) -> np.ndarray:
+        """Column k of M_F at every row."""
+        col = self._Mz[:, k].copy()
+        i = self.slack[k]
+        if i >= 0 and free[i]:
+            col[self._members[i]] += 1.0 / self.c
+        return col
+
+    def _rank_one(self, ws: _WorkingSet, i: int, sign: float) -> None:
+        """Free (sign +1) or fix (sign -1) slack i: M_F += sign/c u_i u_i' in the columns of
+        ws and in the inverse of its Schur complement."""
+        rows = self._members[i]
+        pos = [n for n, k in enumerate(ws.ks) if self.slack[k] == i]
+        if not pos:
+            return
+        delta = sign / self.c
+        for n in pos:
+            ws.Yb[rows, n] += delta
+        w = np.zeros(len(ws.ks))
+        w[pos] = 1.0
+        sw = ws.Sinv @ w
+        ws.Sinv = ws.Sinv - np.outer(sw, sw) * (delta / (1.0 + delta * (w @ sw)))
+
+    def _per_slack(self, ks: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """Sum of ``values`` (one per row of ks) over the rows of each slack."""
+        on = self.slack[ks] >= 0
+        return np.bincount(self.slack[ks[on]], weights=values[on], minlength=self.n_slack)
+
+    def _q(self, ws: _WorkingSet, extra: tuple[int, float] | None = None) -> np.ndarray:
+        """rho - (multipliers of the active rows of each slack), minus ``extra = (i, mu)``
+        (the constraint being added): mu_i of a fixed slack, -c s_i of a free one."""
+        q = self.rho - self._per_slack(np.asarray(ws.ks, dtype=int), ws.mu)
+        if extra is not None and extra[0] >= 0:
+            q[extra[0]] -= extra[1]
+        return q
+
+    # ------------------------------------------------------------------ iterations
+    def _blocking(self, ws: _WorkingSet, free: np.ndarray, a: np.ndarray, i_p: int, mu_p: float):
+        """Step lengths to the first active row whose multiplier reaches 0 (multipliers move by
+        -a per unit step) and to the first fixed slack whose mu_i reaches 0: (t, row position,
+        t, slack)."""
+        pos = np.flatnonzero(a > 0)
+        t_r, r_blk = np.inf, -1
+        if pos.size:
+            ratio = ws.mu[pos] / a[pos]
+            n = int(np.argmin(ratio))
+            t_r, r_blk = float(ratio[n]), int(pos[n])
+        sl = self.slack[ws.ks] if ws.ks else np.zeros(0, dtype=int)
+        on = sl >= 0
+        dq = np.bincount(sl[on], weights=a[on], minlength=self.n_slack)
+        if i_p >= 0:
+            dq[i_p] -= 1.0
+        cand = np.flatnonzero((dq < 0) & ~free)
+        t_s, s_blk = np.inf, -1
+        if cand.size:
+            q = self.rho - np.bincount(sl[on], weights=ws.mu[on], minlength=self.n_slack)[cand]
+            if i_p >= 0:
+                q[cand == i_p] -= mu_p
+            ratio = np.maximum(q, 0.0) / -dq[cand]
+            n = int(np.argmin(ratio))
+            t_s, s_blk = float(ratio[n]), int(cand[n])
+        return t_r, r_blk, t_s, s_blk
+
+    def _set_free(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray, i: int, value: bool) -> None:
+        free[i] = value
+        y0F[self._members[i]] += (self.rho if value else -self.rho) / self.c
+        self._rank_one(ws, i, 1.0 if value else -1.0)
+
+    def _step(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray, p: int, value: float) -> bool:
+        """Add constraint p (a row k >= 0, or the bound of free slack ~p) along the dual path."""
+        is_row = p >= 0
+        i_p = int(self.slack[p]) if is_row else ~p
+        mu_p = 0.0
+        inv_c = 1.0 / self.c
+        while True:
+            if is_row:
+                m = ws.Yb[p, :]
+                m_pp = self._Mz[p, p] + (inv_c if i_p >= 0 and free[i_p] else 0.0)
+            else:
+                m = (self.slack[ws.ks] == i_p) * inv_c if ws.ks else np.zeros(0)
+                m_pp = inv_c
+            a = ws.Sinv @ m
+            sigma = float(m_pp - m @ a)
+            dep = sigma <= DEPENDENCE_TOL * m_pp
+            t_full = np.inf if dep else value / sigma
+            t_r, r_blk, t_s, s_blk = self._blocking(ws, free, a, i_p, mu_p)
+            t = min(t_full, t_r, t_s)
+            if not np.isfinite(t):
+                return False
+            ws.mu = ws.mu - t * a
+            mu_p += t
+            if not dep:
+                value -= t * sigma
+            if t_r == t < t_full:
+                ws.drop(r_blk)
+            elif t_s == t < t_full:
+                self._set_free(ws, free, y0F, s_blk, True)
+            elif is_row:
+                ws.append(p, 1, 0.0, self._column(p, free), mu_p, a, sigma)
+                return True
+            else:
+                self._set_free(ws, free, y0F, i_p, False)
+                return True
+
+    def _most_violated(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray) -> tuple[int, float, float]:
+        """(constraint, violation, drift): a row k >= 0 (value > 0) or ~i for a free slack
+        i < 0; drift is the largest |value| of the active rows (zero in exact arithmetic)."""
+        y = y0F - ws.Yb @ ws.mu if ws.ks else y0F.copy()
+        drift = float(np.abs(y[ws.ks]).max(initial=0.0))
+        y[ws.ks] = -np.inf
+        k = int(np.argmax(y))
+        if free.any():
+            neg = np.where(free, self._q(ws) / self.c, -np.inf)  # -s_i of the free slacks
+            i = int(np.argmax(neg))
+            if neg[i] > y[k]:
+                return ~i, float(neg[i]), drift
+        return k, float(y[k]), drift
+
+    @staticmethod
+    def _refresh(ws: _WorkingSet, y0F: np.ndarray) -> None:
+        """S_W^-1 and the multipliers mu = S_W^-1 y0F_W from scratch: a Cholesky solve with one
+        refinement step (the explicit inverse alone leaves residuals ~cond(S) eps |mu|)."""
+        S = ws.Yb[ws.ks, :]
+        S = 0.5 * (S + S.T)
+        rhs = y0F[ws.ks]
+        try:
+            fac = sla.cho_factor(S, check_finite=False)
+            solve = lambda b: sla.cho_solve(fac, b, check_finite=False)  # noqa: E731
+        except np.linalg.LinAlgError:
+            fac = sla.lu_factor(S, check_finite=False)
+            solve = lambda b: sla.lu_solve(fac, b, check_finite=False)  # noqa: E731
+        ws.Sinv = solve(np.eye(len(ws.ks)))
+        mu = solve(rhs)
+        ws.mu = mu + solve(rhs - S @ mu)
+
+    def _restore(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray) -> int:
+        """Multipliers of ws afresh, then dual feasibility: drop the row with the most
+        negative multiplier or free the fixed slack with the most negative mu_i, until none
+        is negative. Returns the number of changes."""
+        changes = 0
+        while ws.ks:
+            self._refresh(ws, y0F)
+            r = int(np.argmin(ws.mu))
+            q = np.where(free, np.inf, self._q(ws))
+            i = int(np.argmin(q))
+            if ws.mu[r] >= 0.0 and q[i] >= 0.0:
+                break
+            changes += 1
+            if ws.mu[r] <= q[i]:
+                ws.drop(r)
+            else:
+                self._set_free(ws, free, y0F, i, True)
+        return changes
+
+    def _load(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray, W, F) -> int:
+        """Start from the rows W (linearly independent) and free slacks F of an earlier answer."""
+        for i in np.flatnonzero(F):
+            free[i] = True
+            y0F[self._members[i]] += self.rho / self.c
+        ws.ks = [int(k) for k in W]
+        if not ws.ks:
+            return 0
+        ws.side[ws.ks], ws.target[ws.ks] = 1, 0.0
+        ws.Yb = np.column_stack([self._column(k, free) for k in ws.ks])
+        return self._restore(ws, free, y0F)
+
+    def start_violations(self, theta: np.ndarray) -> np.ndarray:
+        """Rows violated at the unconstrained optimum with all slacks zero (boolean)."""
+        return self._Y0 @ np.append(theta, 1.0) > FEASIBILITY_TOL
+
+    def solve(self, theta: np.ndarray, warm: tuple | None = None) -> QpSolution:
+        """The verified optimum of the soft QP at ``theta`` (QpSolution in v = (z, s, t)).
+
+        ``warm``: ``(W, free)`` of an earlier answer (its ``extras["working_set"]``) to start
+        from (made dual feasible first); by default all slacks fixed and no row active.
+        """
+        t0 = time.perf_counter()
+        theta1 = np.append(theta, 1.0)
+        y0F = self._Y0 @ theta1  # row values at the unconstrained z, all slacks fixed
+        free = np.zeros(self.n_slack, dtype=bool)
+        ws = _WorkingSet(self.n_rows)
+        its = 0 if warm is None else self._load(ws, free, y0F, *warm)
+        status = "max_iterations"
+        drift_tol = DRIFT_TOL * max(1.0, float(np.abs(y0F).max()))
+        fresh = False
+        while its < self.max_iterations:
+            p, viol, drift = self._most_violated(ws, free, y0F)
+            if drift > drift_tol and not fresh:  # the updated inverse lost accuracy: afresh
+                its += self._restore(ws, free, y0F) + 1
+                fresh = True
+                continue
+            if viol <= FEASIBILITY_TOL:
+                status = "optimal"
+                break
+            its += 1
+            fresh = False
+            if not self._step(ws, free, y0F, p, viol):
+                status = "infeasible"
+                break
+        return self._answer(theta, theta1, ws, free, y0F, status, its, t0)
+
+    def _answer(self, theta, theta1, ws, free, y0F, status, its, t0) -> QpSolution:
+        """Multipliers of the final set afresh (one refinement), the soft QP's (v, lam), KKT check."""
+        W = np.asarray(ws.ks, dtype=int)
+        z0 = self._Z0 @ theta1
+        lam = np.zeros(0)
+        if W.size:
+            self._refresh(ws, y0F)  # S_W^-1 and lam from scratch
+            lam = ws.mu
+            for _ in range(2):
+                z, s = self._primal(z0, W, lam, free)
+                s_on = np.where(free, s, 0.0)
+                res = self._A[W] @ z - self._b0[W] - self._bth[W] @ theta - np.where(
+                    self.slack[W] >= 0, s_on[np.maximum(self.slack[W], 0)], 0.0)
+                lam = lam + ws.Sinv @ res
+        ws.mu = lam
+        z, s = self._primal(z0, W, lam, free)
+        q = self._q(ws)
+        v = np.concatenate((z, np.where(free, np.maximum(s, 0.0), 0.0)))
+        soft, nz = self.soft, self.qp.nz
+        lam_x = np.zeros(soft.nz)
+        is_hard = self.slack[W] < 0
+        np.add.at(lam_x, self._bound_var[W[is_hard]], self._bound_sign[W[is_hard]] * lam[is_hard])
+        lam_x[nz:] = np.where(free, 0.0, -np.maximum(q, 0.0))
+        lam_a = np.zeros(soft.ng)
+        rows_soft = W[self.slack[W] >= 0]
+        lam_a[rows_soft - self._n_hard] = lam[self.slack[W] >= 0]
+        kkt = soft.kkt_residual(theta, v, lam_x, lam_a)
+        found = status == "optimal" and kkt <= self.tol
+        extras = {"solver_status": f"soft dual active set: {status} (KKT residual {kkt:.2e})",
+                  "iterations": its, "polished": False, "free_slacks": int(free.sum()),
+                  "working_set": (tuple(int(k) for k in W), free & (s > FEASIBILITY_TOL))}
+        return QpSolution(found, "optimal" if found else "solver_failed", v, lam_x, lam_a, None,
+                          kkt if found else np.inf, "dual_active_set" if found else None,
+                          time.perf_counter() - t0, extras)
+
+    def _primal(self, z0, W, lam, free):
+        """z = z0 - H^-1 A_W' lam and the slacks s_i = -(rho - sum lam of its rows)/c."""
+        z = z0 - self._HiAt[:, W] @ lam if W.size else z0.copy()
+        on = self.slack[W] >= 0
+        tot = np.bincount(self.slack[W][on], weights=lam[on], minlength=self.n_slack)
+        return z, (tot - self.rho) / self.c
+
+
+def _soft_rows(qp: ParametricQp):
+    """(A, b0, bth, slack, n_bound, bound variable, bound sign) of the one-sided rows: the
+    hard bound rows of :attr:`ParametricQp.rows` (slack -1), then the general rows' sides
+    and the equalities' two sides in the order of ``soften``'s rows (slack i for general
+    row i, ng + j for equality j)."""
+    rows, nz, ne = qp.rows, qp.nz, qp.ne
+    nb = rows.n_bound
+    src, sign = rows.source, rows.sign
+    A = np.vstack((np.zeros((nb, nz)), sign[nb:, None] * qp.A[src[nb:] - nz], qp.Aeq, -qp.Aeq))
+    A[np.arange(nb), src[:nb]] = sign[:nb]
+    bth = np.vstack((np.zeros((nb, qp.nth)), sign[nb:, None] * qp.Ath[src[nb:] - nz], qp.Eeq, -qp.Eeq))
+    b0 = np.concatenate((rows.b0, qp.beq, -qp.beq))
+    slack = np.concatenate((np.full(nb, -1), src[nb:] - nz, qp.ng + np.arange(ne), qp.ng + np.arange(ne)))
+    return A, b0, bth, slack.astype(int), nb, src[:nb].astype(int), sign[:nb].astype(float)
