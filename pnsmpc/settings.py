@@ -12,7 +12,8 @@ __all__ = [
     "ACTIVE_MULTIPLIER_TOL", "ACTIVE_SLACK_TOL", "CLARABEL_KTRATIO", "CLARABEL_MAX_ITER",
     "CLARABEL_TOL", "DEFAULT_QP_SOLVER", "LAW_CACHE_SIZE", "MAX_LAW_TRIES", "PD_TOL",
     "PLUGIN_OPTIONS", "POLISH_ACCEPT_TOL", "POLISH_ITERATIONS", "POLISH_TOL", "PSD_TOL",
-    "SIGN_TOL", "SOFT_CLARABEL_TOL", "SOFT_PENALTY", "SOFT_QP_SOLVER", "SOFT_QUADRATIC",
+    "ROWS_DENSE_BYTES", "SIGN_TOL", "SOFT_CLARABEL_TOL", "SOFT_PENALTY", "SOFT_QP_SOLVER",
+    "SOFT_QUADRATIC",
     "SOFT_VERIFIED_MAX_VARIABLES", "SOFT_WARM_SETS", "SOFT_WARM_SIMILARITY",
     "SYMMETRY_ATOL", "SYMMETRY_RTOL",
     "TERMINAL_LEVEL_RTOL", "TIGHT_SLACK_TOL", "VERIFY_TOL",
@@ -45,6 +46,9 @@ TIGHT_SLACK_TOL = 1e-7
 #: affine laws kept in the LRU cache, and how many of them are tried before the solver
 LAW_CACHE_SIZE = 8
 MAX_LAW_TRIES = 3
+#: the one-sided rows of a parametric QP are formed as dense matrices when these take at most
+#: this many bytes (fewer numpy calls per QP step), else kept as an index map (no copies)
+ROWS_DENSE_BYTES = 8 * 2**20
 
 # --------------------------------------------------------------------------- QP plugins
 #: the casadi.conic plugin used by default: the fastest exact plugin measured by

@@ -11,6 +11,8 @@ child interpreter measures, so that cases do not share the allocator's memory:
   the 300 MB target;
 * the first ``step`` (the load of the last sample, x = 0) after the build: wall time, the peak
   increase up to then (any work deferred by the build shows up here), its status and path;
+* then one call of the ``casadi.conic`` plugin at that point (``ctrl.backend.solve``; the
+  plugin is built at the first QP solve): wall time and the peak increase with it;
 
 then a second child repeats the build under ``tracemalloc`` (its peak of Python/numpy
 allocations; CasADi's own C++ memory is not traced)::
@@ -96,6 +98,10 @@ def measure(M: int, topology: str, seed: int = 0, trace: bool = False) -> dict:
     out.update(first_step_s=time.perf_counter() - t3, first_status=st.status, first_path=st.path,
                first_u_sha1=hashlib.sha1(np.ascontiguousarray(st.u_plan).tobytes()).hexdigest()[:12],
                peak_step_increase_mb=_status_mb("VmHWM") - rss_imports)
+    t4 = time.perf_counter()
+    res = ctrl.backend.solve(pb.theta(np.zeros(pb.n), net.load_profile()[-1]))
+    out.update(plugin_s=time.perf_counter() - t4, plugin_success=res.success,
+               peak_plugin_increase_mb=_status_mb("VmHWM") - rss_imports)
     return out
 
 
@@ -119,7 +125,8 @@ def _row(r: dict, t: dict) -> str:
     return (f"| {r['M']} {r['topology']} | {r['nz']} x {r['rows']} | {r['build_s']:.2f} | {r['build_cpu_s']:.2f} "
             f"| {r['rss_imports_mb']:.0f} | {r['rss_before_mb']:.0f} | {r['rss_after_mb']:.0f} "
             f"| {r['peak_build_mb']:.0f} | **{r['peak_increase_mb']:.0f}** | {trace} | {r['first_step_s']:.2f} "
-            f"| {r['peak_step_increase_mb']:.0f} | {r['first_status']}/{r['first_path']} | {r['first_u_sha1']} |")
+            f"| {r['peak_step_increase_mb']:.0f} | {r['first_status']}/{r['first_path']} | {r['first_u_sha1']} "
+            f"| {r['plugin_s']:.2f} | {r['peak_plugin_increase_mb']:.0f} | {r['plugin_success']} |")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -140,8 +147,9 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"{os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
     print("| case | QP nz x rows | build wall [s] | build CPU [s] | RSS imports [MB] | RSS before [MB] "
           "| RSS after [MB] | peak [MB] | peak increase [MB] | tracemalloc peak [MB] | first step [s] "
-          "| peak increase with step [MB] | first step | u_plan sha1 |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| peak increase with step [MB] | first step | u_plan sha1 | plugin build + solve [s] "
+          "| peak increase with plugin [MB] | plugin success |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for M in args.M:
         for topo in args.topologies:
             r = run_child(M, topo, args.seed, trace=False)

@@ -122,15 +122,24 @@ def _gradient_x0_load(pb: MpcProblem, A, Phi: np.ndarray) -> np.ndarray:
     """Columns of F in (x0, load): 2 B' Lam_{i+1} - 2 R [0, Eu], by the adjoint recursion
     Lam_k = Q_k (Phi_k - [0, Ex]) + A' Lam_{k+1}, Lam_N = S (Phi_N - [0, Ex])."""
     n, m, p, N = pb.n, pb.m, pb.p, pb.N
-    Phi = Phi.copy()
-    Phi[:, :, n:] -= pb.Ex  # Phi_k - [0, Ex]
-    lam = np.empty((N, n, n + p))  # lam[i] = Lam_{i+1}
-    lam[N - 1] = pb.S @ Phi[N]
+
+    def shifted(k: int) -> np.ndarray:  # Phi_k - [0, Ex]
+        out = Phi[k].copy()
+        out[:, n:] -= pb.Ex
+        return out
+
+    lam = np.empty((n, N, n + p))  # lam[:, i] = Lam_{i+1}, laid out for the product with B'
+    cur = pb.S @ shifted(N)
+    lam[:, N - 1] = cur
     for i in range(N - 2, -1, -1):
-        lam[i] = _times(pb.Q, Phi[i + 1]) + A.T @ lam[i + 1]
-    F = (pb.B.T @ lam.transpose(1, 0, 2).reshape(n, N * (n + p))).reshape(m, N, n + p)
+        cur = _times(pb.Q, shifted(i + 1)) + A.T @ cur
+        lam[:, i] = cur
+    F = (pb.B.T @ lam.reshape(n, N * (n + p))).reshape(m, N, n + p)
+    del lam
     RUO = np.hstack((np.zeros((m, n)), pb.R @ pb.Eu))
-    return (2.0 * F - 2.0 * RUO[:, None, :]).transpose(1, 0, 2).reshape(N * m, n + p)
+    F *= 2.0
+    F -= 2.0 * RUO[:, None, :]
+    return F.transpose(1, 0, 2).reshape(N * m, n + p)
 
 
 def _state_rows(pb: MpcProblem, P: np.ndarray, Pw: np.ndarray, Phi: np.ndarray):
@@ -164,6 +173,20 @@ def _terminal_map(pb: MpcProblem, P: np.ndarray, Pw: np.ndarray, Phi: np.ndarray
     return T, Tth
 
 
+def _hessian(pb: MpcProblem, P: np.ndarray) -> np.ndarray:
+    """H = sym(2 (sum_k Gamma_k'Q_k Gamma_k + blkdiag(R, ..., R))), in place: the values of
+    ``H = 2 (X + kron(I, R)); H = (H + H')/2`` without the kron and product copies."""
+    N, m = pb.N, pb.m
+    H = _cross(P, P, pb.Q, pb.S)
+    H += 0.0  # as X + kron(I, R) off the diagonal blocks (x + 0.0: -0.0 becomes +0.0)
+    for i in range(N):
+        H[i * m:(i + 1) * m, i * m:(i + 1) * m] += pb.R
+    H *= 2.0
+    out = H + H.T
+    out *= 0.5
+    return out
+
+
 def build_condensed(problem: MpcProblem) -> CondensedQp:
     """Build the condensed QP of ``problem`` (numpy assembly, see the module docstring)."""
     pb = problem
@@ -172,8 +195,7 @@ def build_condensed(problem: MpcProblem) -> CondensedQp:
     P = _powers(A, pb.B, N)
     Pw = _powers(A, pb.W, N)
     Phi = _free_response(pb, A)
-    H = 2.0 * (_cross(P, P, pb.Q, pb.S) + np.kron(np.eye(N), pb.R))
-    H = 0.5 * (H + H.T)
+    H = _hessian(pb, P)
     F = np.empty((N * m, pb.n_theta))
     F[:, :pb.n + pb.p] = _gradient_x0_load(pb, A, Phi)
     if q:

@@ -109,12 +109,13 @@ class ActiveSetMap:
             sol = sla.lu_solve(lu, rhs, check_finite=False)
             with np.errstate(invalid="ignore", over="ignore"):
                 sol += sla.lu_solve(lu, rhs - K @ sol, check_finite=False)  # one refinement step
+        del K, lu  # the largest arrays of the build, before the law's own
         if not np.all(np.isfinite(sol)):
             return None
         Mz = sol[:nz]
         # KKT residual of the law as a matrix, from the original (unfactorized) data: the
         # residual at any theta is bounded by res_bound * max|theta1|
-        h = max(1.0, np.abs(qp.H).max())
+        h = max(1.0, -qp.H.min(initial=0.0), qp.H.max(initial=0.0))  # max|H| without an |H| copy
         Rs = qp.H @ Mz + np.hstack((qp.F, qp.f[:, None])) + C.T @ sol[nz:]
         Re = C @ Mz - rhs[nz:]
         res_bound = max(np.abs(Rs).sum(axis=1).max() / h,

@@ -26,6 +26,7 @@ from functools import cached_property
 import numpy as np
 
 from pnsmpc.errors import PnsmpcError
+from pnsmpc.settings import ROWS_DENSE_BYTES
 
 __all__ = ["OneSidedRows", "ParametricQp", "QpDataError"]
 
@@ -47,11 +48,13 @@ def _array(name: str, value, shape: tuple[int, ...], *, finite: bool = True) -> 
 class OneSidedRows:
     """The inequalities of a :class:`ParametricQp` as rows ``Ain z <= b0 + bth theta``.
 
-    Held as an index map, not as dense copies: a bound row is ``sign * e_j`` (zero in
-    ``bth``), a general row is ``sign * A[i]`` (``sign * Ath[i]`` in ``bth``), with ``A`` and
-    ``Ath`` those of the QP (shared, not copied). :meth:`take`, :meth:`product`,
-    :meth:`slack` work on that map; the dense :attr:`Ain` and :attr:`bth` are built on
-    first access (kept for callers that need the matrices).
+    A bound row is ``sign * e_j`` (zero in ``bth``), a general row is ``sign * A[i]``
+    (``sign * Ath[i]`` in ``bth``), with ``A`` and ``Ath`` those of the QP. When the dense
+    ``Ain`` and ``bth`` take at most ``dense_bytes`` (default
+    :data:`pnsmpc.settings.ROWS_DENSE_BYTES`) they are formed once and used; above, the rows
+    stay an index map into ``A`` / ``Ath`` (no copies; :meth:`take`, :meth:`product`,
+    :meth:`slack`, :meth:`slack_map` work on the map, and :attr:`Ain` / :attr:`bth` are
+    formed only if accessed). Both give the same values.
 
     Attributes
     ----------
@@ -63,46 +66,55 @@ class OneSidedRows:
         nz + i is general row i.
     sign : ndarray, shape (r,)
         +1 for an upper side, -1 for a lower side.
+    dense : bool
+        Whether the dense matrices are used.
     """
 
     def __init__(self, A: np.ndarray, Ath: np.ndarray, b0: np.ndarray, n_bound: int, source: np.ndarray,
-                 sign: np.ndarray) -> None:
+                 sign: np.ndarray, dense_bytes: int = ROWS_DENSE_BYTES) -> None:
         self._A, self._Ath = A, Ath
         self.nz, self.nth = A.shape[1], Ath.shape[1]
         self.b0, self.n_bound, self.source, self.sign = b0, int(n_bound), source, sign
+        self.dense = 8 * b0.shape[0] * (self.nz + self.nth) <= dense_bytes
 
     @property
     def count(self) -> int:
         """Number of one-sided rows r."""
         return self.b0.shape[0]
 
-    def _split(self, idx) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(all rows, positions of the bound rows, positions of the general rows) of ``idx``."""
-        rows = np.arange(self.count) if idx is None else np.asarray(idx, dtype=int).reshape(-1)
-        bound = rows < self.n_bound
-        return rows, np.flatnonzero(bound), np.flatnonzero(~bound)
-
     def take(self, idx) -> tuple[np.ndarray, np.ndarray]:
         """Dense ``(Ain[idx], bth[idx])``, the values of the rows' one-sided form."""
-        rows, b, g = self._split(idx)
-        Ain = np.zeros((rows.size, self.nz))
+        rows = np.asarray(idx, dtype=np.intp).reshape(-1)
+        if self.dense:
+            return self.Ain[rows], self.bth[rows]
+        return self._from_map(rows)
+
+    def _from_map(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        src, sgn, nz = self.source[rows], self.sign[rows], self.nz
+        Ain = np.zeros((rows.size, nz))
         bth = np.zeros((rows.size, self.nth))
-        rb, rg = rows[b], rows[g]
-        Ain[b[self.sign[rb] < 0]] = -0.0  # as sign * e_j: a lower side has -0.0 off its entry
-        Ain[b, self.source[rb]] = self.sign[rb]
-        s = self.sign[rg][:, None]
-        Ain[g] = s * self._A[self.source[rg] - self.nz]
-        bth[g] = s * self._Ath[self.source[rg] - self.nz]
+        bound = src < nz
+        kb = np.flatnonzero(bound)
+        if kb.size:
+            Ain[kb[sgn[kb] < 0]] = -0.0  # as sign * e_j: a lower side has -0.0 off its entry
+            Ain[kb, src[kb]] = sgn[kb]
+        if kb.size < rows.size:
+            kg = np.flatnonzero(~bound)
+            gi, s = src[kg] - nz, sgn[kg, None]
+            Ain[kg] = s * self._A[gi]
+            bth[kg] = s * self._Ath[gi]
         return Ain, bth
 
     def product(self, z: np.ndarray, idx=None) -> np.ndarray:
         """``Ain[idx] @ z`` (all rows when idx is None); z of shape (nz,) or (nz, k).
 
-        All rows: the bound rows by indexing and the general ones from one product ``A @ z``;
-        a subset: by its dense rows (:meth:`take`).
+        As an index map, all rows: the bound rows by indexing and the general ones from one
+        product ``A @ z``; a subset: by its dense rows (:meth:`take`).
         """
         if idx is not None:
             return self.take(idx)[0] @ z
+        if self.dense:
+            return self.Ain @ z
         nb = self.n_bound
         out = np.empty((self.count,) + z.shape[1:])
         out[:nb] = _signed(self.sign[:nb], z[self.source[:nb]])
@@ -113,6 +125,8 @@ class OneSidedRows:
         """``bth[idx] @ theta`` (all rows when idx is None); theta of shape (nth,) or (nth, k)."""
         if idx is not None:
             return self.take(idx)[1] @ theta
+        if self.dense:
+            return self.bth @ theta
         nb = self.n_bound
         out = np.zeros((self.count,) + theta.shape[1:])
         out[nb:] = _signed(self.sign[nb:], (self._Ath @ theta)[self.source[nb:] - self.nz])
@@ -122,31 +136,37 @@ class OneSidedRows:
         """``b0[idx] + bth[idx] @ theta - Ain[idx] @ z`` (all rows when idx is None)."""
         if idx is None:
             return self.b0 + self.shift(theta) - self.product(z)
-        Ain, bth = self.take(idx)
-        return self.b0[np.asarray(idx, dtype=int)] + bth @ theta - Ain @ z
+        rows = np.asarray(idx, dtype=np.intp).reshape(-1)
+        Ain, bth = self.take(rows)
+        return self.b0[rows] + bth @ theta - Ain @ z
 
     def slack_map(self, Mz: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """The slacks of all rows as an affine map of theta1 = (theta, 1) when z = Mz theta1:
         ``[bth, b0] - Ain @ Mz``, shape (r, nth + 1) (written into ``out`` when given)."""
         nb, nz = self.n_bound, self.nz
         out = np.empty((self.count, self.nth + 1)) if out is None else out
-        out[:nb, :-1] = 0.0
         out[:, -1] = self.b0
+        if self.dense:
+            out[:, :-1] = self.bth
+        else:
+            out[:nb, :-1] = 0.0
+            out[nb:, :-1] = self.sign[nb:, None] * self._Ath[self.source[nb:] - nz]
         out[:nb] -= self.sign[:nb, None] * Mz[self.source[:nb]]
-        gi, s = self.source[nb:] - nz, self.sign[nb:, None]
-        out[nb:, :-1] = s * self._Ath[gi]
-        out[nb:] -= s * (self._A @ Mz)[gi]
+        if self.dense:
+            out[nb:] -= self.Ain[nb:] @ Mz
+        else:
+            out[nb:] -= self.sign[nb:, None] * (self._A @ Mz)[self.source[nb:] - nz]
         return out
 
     @cached_property
     def Ain(self) -> np.ndarray:
-        """Dense ``Ain``, shape (r, nz) (built on first access; prefer :meth:`take` / :meth:`product`)."""
-        return self.take(None)[0]
+        """Dense ``Ain``, shape (r, nz) (formed on first access)."""
+        return self._from_map(np.arange(self.count))[0]
 
     @cached_property
     def bth(self) -> np.ndarray:
-        """Dense ``bth``, shape (r, nth) (built on first access; prefer :meth:`take` / :meth:`shift`)."""
-        return self.take(None)[1]
+        """Dense ``bth``, shape (r, nth) (formed on first access)."""
+        return self._from_map(np.arange(self.count))[1]
 
 
 def _signed(sign: np.ndarray, values: np.ndarray) -> np.ndarray:
