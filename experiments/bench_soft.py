@@ -9,10 +9,12 @@ whose P^N is infeasible:
 * ``load``: the sample's load with area (k mod M)'s load at 1.2 u_max (an infeasible
   equilibrium: status ``infeasible_load``).
 
-Each is answered by the soft re-solve (path ``soft_qp``). Two soft solvers are timed on
-the same questions: ``verified`` (the QP layer: laws, DAQP, KKT verification; the
-default) and ``clarabel`` (the interior-point fallback alone). The inputs they return are
-compared (two independent solutions of the same soft problem).
+Each is answered by the soft re-solve (path ``soft_qp``). Three soft solvers are timed on
+the same questions: ``verified`` (the default: the soft dual active-set solver, warm-started
+from similar earlier answers, DAQP for the first of a kind; KKT-verified), ``daqp`` (the
+verified QP layer alone: laws, DAQP, KKT verification; the default before) and ``clarabel``
+(the interior-point fallback alone). The inputs are compared with Clarabel's (two
+independent solutions of the same soft problem) and with DAQP's.
 
 Run: ``python -m experiments.bench_soft [--samples K]``. It prints median / p95 / max step
 times in ms: wall (``ControlStep.solve_time``) and the process's CPU time of the step (all
@@ -35,18 +37,22 @@ from pnsmpc.mpc.problem import MpcProblem
 __all__ = ["main", "perturbed_steps"]
 
 
-def _controller(verified: bool) -> tuple[CentralizedMpc, object, object]:
+MODES = {"verified": "auto", "daqp": "daqp", "clarabel": "clarabel"}
+
+
+def _controller(mode: str) -> tuple[CentralizedMpc, object, object]:
     net = load_scenario(2)
     model = discretize(continuous_model(net), "D", net.Ts)
     pb = MpcProblem.for_power_network(model.A, model.B, model.L, theta_max=net.theta_max,
                                       u_max=net.u_max, N=net.mpc.N, q_diag=net.mpc.Q, r=net.mpc.R)
-    ctrl = CentralizedMpc(pb, soft_method="auto" if verified else "clarabel")
+    ctrl = CentralizedMpc(pb, soft_method=MODES[mode])
     return ctrl, net, model
 
 
-def perturbed_steps(verified: bool, samples: int) -> dict[str, dict[str, list]]:
-    """Times [s], statuses and inputs of the perturbed steps, by kind."""
-    ctrl, net, model = _controller(verified)
+def perturbed_steps(mode: str, samples: int) -> dict[str, dict[str, list]]:
+    """Times [s], statuses and inputs of the perturbed steps, by kind, with the soft solver
+    ``mode`` (a key of :data:`MODES`)."""
+    ctrl, net, model = _controller(mode)
     loads = net.load_profile()[:samples]
     M = net.n_areas
     out = {kind: {"time": [], "cpu": [], "status": [], "u": [], "soft_verified": []}
@@ -85,16 +91,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.samples < 1:
         print("bench_soft: --samples: expected an integer >= 1", file=sys.stderr)
         return 2
-    runs = {mode: perturbed_steps(mode == "verified", args.samples) for mode in ("verified", "clarabel")}
+    runs = {mode: perturbed_steps(mode, args.samples) for mode in MODES}
     for kind in ("state", "load"):
         for mode, res in runs.items():
             rec = res[kind]
             counts = {s: rec["status"].count(s) for s in sorted(set(rec["status"]))}
             print(_line(f"{kind}/{mode} wall", rec["time"]), counts,
-                  f"verified {sum(rec['soft_verified'])}/{len(rec['soft_verified'])}" if mode == "verified" else "")
+                  f"verified {sum(rec['soft_verified'])}/{len(rec['soft_verified'])}" if mode != "clarabel" else "")
             print(_line(f"{kind}/{mode} cpu", rec["cpu"]))
-        du = np.abs(np.array(runs["verified"][kind]["u"]) - np.array(runs["clarabel"][kind]["u"])).max()
-        print(f"{kind}: max |u_verified - u_clarabel| = {du:.2e}")
+        u = {mode: np.array(res[kind]["u"]) for mode, res in runs.items()}
+        print(f"{kind}: max |u_verified - u_clarabel| = {np.abs(u['verified'] - u['clarabel']).max():.2e}"
+              f"  max |u_verified - u_daqp| = {np.abs(u['verified'] - u['daqp']).max():.2e}")
     return 0
 
 

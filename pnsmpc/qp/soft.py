@@ -138,7 +138,9 @@ class SoftQp:
         return self._verified
 
     def _dual_solve(self, theta: np.ndarray) -> QpSolution:
-        """The dual active-set solver from the most similar earlier answer (see the module docstring)."""
+        """The dual active-set solver from the most similar earlier answer; without one (a
+        cold start costs it 30-180 steps on scenario 2) the verified layer (DAQP) first, whose
+        active set then starts the dual solver (see the module docstring)."""
         pattern = self._dual.start_violations(theta)
         warm, best = None, -1.0
         for other, ws in self._warm:
@@ -146,13 +148,19 @@ class SoftQp:
             score = np.count_nonzero(pattern & other) / union if union else 1.0
             if score > best:
                 warm, best = ws, score
-        if best < SOFT_WARM_SIMILARITY:
-            warm = None  # a dissimilar working set costs more iterations than a cold start
+        layer = None
+        if best < SOFT_WARM_SIMILARITY:  # a dissimilar working set costs more steps than a cold start
+            warm = None
+            if self._use_layer:
+                layer = self._layer().solve(theta)
+                if layer.found:
+                    warm = self._dual.working_set_of(layer)
         sol = self._dual.solve(theta, warm)
         if sol.found:
             self._warm.insert(0, (pattern, sol.extras["working_set"]))
             del self._warm[SOFT_WARM_SETS:]
-        return sol
+            return sol
+        return layer if layer is not None and layer.found else sol
 
     def _clarabel_solve(self, which: int, theta: np.ndarray):
         """Clarabel on the soft problem (0) or the phase-1 LP (1); its solution object."""
@@ -173,7 +181,7 @@ class SoftQp:
         """The soft problem at theta: verified when possible, else Clarabel's point."""
         nz = self.qp.nz
         sol = self._dual_solve(theta) if self._dual is not None else None
-        if self._use_layer and (sol is None or not sol.found):
+        if self._use_layer and (sol is None or (not sol.found and self._dual is None)):
             sol = self._layer().solve(theta)
         if sol is not None and sol.found:
             z = np.clip(sol.z[:nz], self.qp.lbz, self.qp.ubz)

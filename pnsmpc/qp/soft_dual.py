@@ -35,11 +35,12 @@ import time
 
 import numpy as np
 import scipy.linalg as sla
+from scipy.linalg import lapack
 
 from pnsmpc.control.sparse_qp import DEPENDENCE_TOL, FEASIBILITY_TOL, _WorkingSet
 from pnsmpc.qp.parametric import ParametricQp, QpDataError
 from pnsmpc.qp.solution import QpSolution
-from pnsmpc.settings import VERIFY_TOL
+from pnsmpc.settings import ACTIVE_MULTIPLIER_TOL, VERIFY_TOL
 
 __all__ = ["SoftDualSolver"]
 
@@ -107,6 +108,8 @@ class SoftDualSolver:
         delta = sign / self.c
         for n in pos:
             ws.Yb[rows, n] += delta
+        if ws.Sinv is None:  # not formed yet (see _inverse)
+            return
         w = np.zeros(len(ws.ks))
         w[pos] = 1.0
         sw = ws.Sinv @ w
@@ -159,6 +162,8 @@ class SoftDualSolver:
 
     def _step(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray, p: int, value: float) -> bool:
         """Add constraint p (a row k >= 0, or the bound of free slack ~p) along the dual path."""
+        if not self._inverse(ws):
+            return False
         is_row = p >= 0
         i_p = int(self.slack[p]) if is_row else ~p
         mu_p = 0.0
@@ -208,52 +213,93 @@ class SoftDualSolver:
         return k, float(y[k]), drift
 
     @staticmethod
-    def _refresh(ws: _WorkingSet, y0F: np.ndarray) -> None:
-        """S_W^-1 and the multipliers mu = S_W^-1 y0F_W from scratch: a Cholesky solve with one
-        refinement step (the explicit inverse alone leaves residuals ~cond(S) eps |mu|)."""
+    def _factor(ws: _WorkingSet):
+        """Cholesky factor of the Schur complement S_W (LAPACK), or None when not positive definite."""
         S = ws.Yb[ws.ks, :]
-        S = 0.5 * (S + S.T)
+        c, info = lapack.dpotrf(0.5 * (S + S.T), lower=1)
+        return (c, S) if info == 0 else None
+
+    def _refresh(self, ws: _WorkingSet, y0F: np.ndarray) -> bool:
+        """The multipliers mu = S_W^-1 y0F_W from scratch (Cholesky solve, one refinement
+        step: the updated inverse alone leaves residuals ~cond(S) eps |mu|); the inverse is
+        formed only when a step needs it (:meth:`_inverse`). False when S_W is not positive
+        definite (dependent rows)."""
+        fac = self._factor(ws)
+        if fac is None:
+            return False
+        c, S = fac
         rhs = y0F[ws.ks]
-        try:
-            fac = sla.cho_factor(S, check_finite=False)
-            solve = lambda b: sla.cho_solve(fac, b, check_finite=False)  # noqa: E731
-        except np.linalg.LinAlgError:
-            fac = sla.lu_factor(S, check_finite=False)
-            solve = lambda b: sla.lu_solve(fac, b, check_finite=False)  # noqa: E731
-        ws.Sinv = solve(np.eye(len(ws.ks)))
-        mu = solve(rhs)
-        ws.mu = mu + solve(rhs - S @ mu)
+        mu = lapack.dpotrs(c, rhs, lower=1)[0]
+        ws.mu = mu + lapack.dpotrs(c, rhs - S @ mu, lower=1)[0]
+        ws.Sinv = None
+        return True
+
+    def _inverse(self, ws: _WorkingSet) -> bool:
+        """Form S_W^-1 (for the bordering updates of the steps) if it is not there."""
+        if ws.Sinv is not None or not ws.ks:
+            if not ws.ks:
+                ws.Sinv = np.zeros((0, 0))
+            return True
+        fac = self._factor(ws)
+        if fac is None:
+            return False
+        inv, info = lapack.dpotri(fac[0], lower=1)
+        if info != 0:
+            return False
+        ws.Sinv = np.tril(inv) + np.tril(inv, -1).T
+        return True
 
     def _restore(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray) -> int:
-        """Multipliers of ws afresh, then dual feasibility: drop the row with the most
-        negative multiplier or free the fixed slack with the most negative mu_i, until none
-        is negative. Returns the number of changes."""
+        """Multipliers of ws afresh, then dual feasibility: drop every row with a negative
+        multiplier and free every fixed slack with a negative mu_i, rebuild, until none is
+        negative. Returns the number of changes."""
         changes = 0
         while ws.ks:
-            self._refresh(ws, y0F)
-            r = int(np.argmin(ws.mu))
-            q = np.where(free, np.inf, self._q(ws))
-            i = int(np.argmin(q))
-            if ws.mu[r] >= 0.0 and q[i] >= 0.0:
+            if not self._refresh(ws, y0F):
+                return -1
+            bad_rows = ws.mu < 0.0
+            bad_slacks = np.flatnonzero(~free & (self._q(ws) < 0.0))
+            if not bad_rows.any() and not bad_slacks.size:
                 break
-            changes += 1
-            if ws.mu[r] <= q[i]:
-                ws.drop(r)
-            else:
-                self._set_free(ws, free, y0F, i, True)
+            changes += int(bad_rows.sum()) + bad_slacks.size
+            for i in bad_slacks:
+                free[i] = True
+                y0F[self._members[i]] += self.rho / self.c
+            self._rebuild(ws, free, [k for k, bad in zip(ws.ks, bad_rows) if not bad])
         return changes
+
+    def _rebuild(self, ws: _WorkingSet, free: np.ndarray, W) -> None:
+        """ws holding the rows W (its columns for the free slacks ``free``; no inverse yet)."""
+        ws.side[ws.ks] = 0
+        ws.ks = [int(k) for k in W]
+        ws.side[ws.ks], ws.target[ws.ks] = 1, 0.0
+        idx = np.asarray(ws.ks, dtype=int)
+        ws.Yb = self._Mz[:, idx]  # a copy (fancy indexing)
+        sl = self.slack[idx]
+        on = (sl >= 0) & free[np.maximum(sl, 0)]
+        if on.any():  # columns of free-slack rows: + 1/c at the rows sharing the slack
+            ws.Yb[:, on] += (self.slack[:, None] == sl[None, on]) / self.c
+        ws.Sinv, ws.mu = None, np.zeros(idx.size)
 
     def _load(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray, W, F) -> int:
         """Start from the rows W (linearly independent) and free slacks F of an earlier answer."""
         for i in np.flatnonzero(F):
             free[i] = True
             y0F[self._members[i]] += self.rho / self.c
-        ws.ks = [int(k) for k in W]
-        if not ws.ks:
-            return 0
-        ws.side[ws.ks], ws.target[ws.ks] = 1, 0.0
-        ws.Yb = np.column_stack([self._column(k, free) for k in ws.ks])
+        self._rebuild(ws, free, W)
         return self._restore(ws, free, y0F)
+
+    def working_set_of(self, sol: QpSolution) -> tuple[tuple[int, ...], np.ndarray]:
+        """``(W, free)`` of a verified answer of the soft QP (e.g. DAQP's): the rows whose
+        multiplier is positive (beyond ACTIVE_MULTIPLIER_TOL * max(1, max|multiplier|)) and
+        the slacks above FEASIBILITY_TOL; a warm start for :meth:`solve`."""
+        nz, nb = self.qp.nz, self._n_hard
+        lam_x, lam_a = sol.lam_x, sol.lam_a
+        cut = ACTIVE_MULTIPLIER_TOL * max(1.0, float(np.abs(lam_x).max(initial=0.0)),
+                                          float(np.abs(lam_a).max(initial=0.0)))
+        hard = np.flatnonzero(self._bound_sign * lam_x[self._bound_var] > cut)
+        soft = nb + np.flatnonzero(lam_a > cut)
+        return tuple(int(k) for k in np.concatenate((hard, soft))), sol.z[nz:] > FEASIBILITY_TOL
 
     def start_violations(self, theta: np.ndarray) -> np.ndarray:
         """Rows violated at the unconstrained optimum with all slacks zero (boolean)."""
@@ -270,15 +316,22 @@ class SoftDualSolver:
         y0F = self._Y0 @ theta1  # row values at the unconstrained z, all slacks fixed
         free = np.zeros(self.n_slack, dtype=bool)
         ws = _WorkingSet(self.n_rows)
-        its = 0 if warm is None else self._load(ws, free, y0F, *warm)
+        its, fresh = 0, warm is not None
+        if warm is not None:
+            its = self._load(ws, free, y0F, *warm)
+            if its < 0:  # dependent warm rows: a cold start
+                its, fresh, free[:], y0F = 0, False, False, self._Y0 @ theta1
+                ws = _WorkingSet(self.n_rows)
         status = "max_iterations"
         drift_tol = DRIFT_TOL * max(1.0, float(np.abs(y0F).max()))
-        fresh = False
         while its < self.max_iterations:
             p, viol, drift = self._most_violated(ws, free, y0F)
             if drift > drift_tol and not fresh:  # the updated inverse lost accuracy: afresh
-                its += self._restore(ws, free, y0F) + 1
-                fresh = True
+                changes = self._restore(ws, free, y0F)
+                if changes < 0:
+                    status = "singular"
+                    break
+                its, fresh = its + changes + 1, True
                 continue
             if viol <= FEASIBILITY_TOL:
                 status = "optimal"
@@ -288,22 +341,26 @@ class SoftDualSolver:
             if not self._step(ws, free, y0F, p, viol):
                 status = "infeasible"
                 break
-        return self._answer(theta, theta1, ws, free, y0F, status, its, t0)
+        return self._answer(theta, theta1, ws, free, y0F, status, its, t0, fresh)
 
-    def _answer(self, theta, theta1, ws, free, y0F, status, its, t0) -> QpSolution:
-        """Multipliers of the final set afresh (one refinement), the soft QP's (v, lam), KKT check."""
+    def _answer(self, theta, theta1, ws, free, y0F, status, its, t0, fresh) -> QpSolution:
+        """Multipliers of the final set afresh (unless just computed) and refined on the
+        original rows, the soft QP's (v, lam), KKT check."""
         W = np.asarray(ws.ks, dtype=int)
         z0 = self._Z0 @ theta1
         lam = np.zeros(0)
-        if W.size:
-            self._refresh(ws, y0F)  # S_W^-1 and lam from scratch
+        fac = self._factor(ws) if W.size else None
+        if fac is not None:
+            if not fresh:
+                self._refresh(ws, y0F)
             lam = ws.mu
-            for _ in range(2):
+            A_W, b_W = self._A[W], self._b0[W] + self._bth[W] @ theta
+            sl = np.maximum(self.slack[W], 0)
+            soft_W = (self.slack[W] >= 0) & free[sl]
+            for _ in range(2):  # Newton on the active rows' residuals, from the original data
                 z, s = self._primal(z0, W, lam, free)
-                s_on = np.where(free, s, 0.0)
-                res = self._A[W] @ z - self._b0[W] - self._bth[W] @ theta - np.where(
-                    self.slack[W] >= 0, s_on[np.maximum(self.slack[W], 0)], 0.0)
-                lam = lam + ws.Sinv @ res
+                res = A_W @ z - b_W - np.where(soft_W, s[sl], 0.0)
+                lam = lam + lapack.dpotrs(fac[0], res, lower=1)[0]
         ws.mu = lam
         z, s = self._primal(z0, W, lam, free)
         q = self._q(ws)
