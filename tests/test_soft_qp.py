@@ -1,0 +1,116 @@
+"""The soft re-solve's dual active-set path (:mod:`pnsmpc.qp.soft_dual`) against independent
+solves of the same soft QP: Clarabel (interior point) and the verified DAQP layer."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pnsmpc import continuous_model, discretize, load_scenario
+from pnsmpc.control.centralized import CentralizedMpc
+from pnsmpc.mpc.problem import MpcProblem
+from pnsmpc.qp.parametric import ParametricQp, QpDataError
+from pnsmpc.qp.soft import SoftQp
+from pnsmpc.qp.soft_dual import SoftDualSolver
+from pnsmpc.settings import VERIFY_TOL
+
+
+@pytest.fixture(scope="module")
+def questions():
+    """Scenario 2 (D, MPCzero) and the infeasible questions of ``bench_soft`` along its
+    closed loop: area (k mod M)'s angle at 0.5 rad (state) or its load at 1.2 u_max (load)."""
+    net = load_scenario(2)
+    model = discretize(continuous_model(net), "D", net.Ts)
+    pb = MpcProblem.for_power_network(model.A, model.B, model.L, theta_max=net.theta_max,
+                                      u_max=net.u_max, N=net.mpc.N, q_diag=net.mpc.Q, r=net.mpc.R)
+    ctrl = CentralizedMpc(pb)
+    x, out = np.zeros(pb.n), []
+    for k, load in enumerate(net.load_profile()[:12]):
+        a = k % net.n_areas
+        xs, ls = x.copy(), load.copy()
+        xs[4 * a] = 0.5
+        ls[a] = 1.2 * net.u_max[a]
+        out += [("state", xs, load), ("load", x.copy(), ls)]
+        x = model.A @ x + model.B @ ctrl.step(x, load).u + model.L @ load
+    return pb, out
+
+
+def test_fast_soft_path_equals_clarabel_and_daqp(questions):
+    pb, qs = questions
+    ctrl = CentralizedMpc(pb)
+    fast = SoftQp(ctrl.qp)
+    daqp, clarabel = SoftQp(ctrl.qp, method="daqp"), SoftQp(ctrl.qp, method="clarabel")
+    warm = 0
+    for kind, x, load in qs:
+        theta = pb.theta(x, load)
+        got = fast.solve(theta)
+        sol = got.solution
+        assert got.found and got.verified and sol.path == "dual_active_set"
+        warm += sol.extras["iterations"] < 20
+        # the KKT conditions of the soft QP, recomputed here from its data and the multipliers
+        assert fast.soft.kkt_residual(theta, sol.z, sol.lam_x, sol.lam_a) <= VERIFY_TOL
+        assert got.max_slack > 1e-3  # P^N is infeasible: the answer needs slack
+        ref = daqp.solve(theta)
+        assert ref.verified and ref.solution.path != "dual_active_set"
+        np.testing.assert_allclose(got.z, ref.z, rtol=0, atol=1e-6)  # two verified optima
+        ip = clarabel.solve(theta)
+        assert ip.found and not ip.verified
+        # Clarabel (interior point, gap 1e-10 relative to an objective ~rho * slack) agrees on
+        # the applied input to 1e-5, bench_soft's comparison (its plan differs by up to ~2e-5),
+        # and finds no lower soft objective
+        np.testing.assert_allclose(got.z[:pb.m], ip.z[:pb.m], rtol=0, atol=1e-5)
+        res = clarabel._clarabel_solve(0, theta)
+        v_ip = np.array(res.x)
+        objective = lambda v: 0.5 * v @ fast.soft.H @ v + fast.soft.gradient(theta) @ v  # noqa: E731
+        assert objective(sol.z) <= objective(v_ip) + 1e-9 * abs(objective(v_ip))
+        st = ctrl.step(x, load)  # the controller's own answer: the same fast path
+        assert st.status == ("infeasible" if kind == "state" else "infeasible_load")
+        assert st.path == "soft_qp" and st.extras["soft_verified"]
+        np.testing.assert_allclose(st.u_plan.ravel(), got.z, rtol=0, atol=1e-9)
+        if kind == "state":  # certified by weak duality, never above the phase-1 LP optimum
+            assert 1e-3 < st.extras["min_violation"] <= fast.min_violation(theta) + 1e-9
+    assert warm >= len(qs) // 2  # similar earlier answers start most solves
+
+
+def test_warm_start_from_any_set_gives_the_cold_answer(questions):
+    pb, qs = questions
+    fast = SoftQp(CentralizedMpc(pb).qp)
+    solver = fast._dual
+    thetas = [pb.theta(x, load) for _, x, load in qs[:6]]
+    cold = [solver.solve(th) for th in thetas]
+    assert all(c.found for c in cold)
+    n_rows = solver.n_rows
+    rng = np.random.default_rng(3)
+    starts = [c.extras["working_set"] for c in cold[::-1]]  # other questions' sets
+    starts.append((tuple(range(n_rows)), np.zeros(solver.n_slack, bool)))  # dependent rows
+    starts.append((tuple(rng.choice(n_rows, 30, replace=False)), rng.random(solver.n_slack) < 0.3))
+    for th, ref in zip(thetas, cold):
+        for warm in starts:
+            got = solver.solve(th, warm)
+            assert got.found and got.kkt <= VERIFY_TOL
+            np.testing.assert_allclose(got.z, ref.z, rtol=0, atol=1e-9)
+
+
+def test_known_soft_solution_of_an_infeasible_qp():
+    # z1 <= 1, z2 <= 0.5 but z1 + z2 >= 2: least violation 0.5 at z = (1, 0.5); the slack of
+    # the row is 0.5, its multiplier rho + c * 0.5 (c = 1: max|H| = 1)
+    qp = ParametricQp(H=np.eye(2), F=np.array([[-2.0], [-1.0]]), ubz=[1.0, 0.5], A=[[1.0, 1.0]],
+                      lba=[2.0], uba=[np.inf])
+    soft = SoftQp(qp)
+    theta = np.array([1.0])
+    got = soft.solve(theta)
+    assert got.verified and got.solution.path == "dual_active_set"
+    np.testing.assert_allclose(got.solution.z, [1.0, 0.5, 0.5], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got.lam_rows, [soft.rho + 0.5], rtol=1e-12)
+    W, free = got.solution.extras["working_set"]
+    assert free.tolist() == [True] and len(W) == 3  # two upper bounds and the row's lower side
+
+
+def test_soft_dual_solver_refuses_bad_data():
+    qp = ParametricQp(H=np.diag([1.0, 0.0]), F=np.zeros((2, 1)), ubz=[1.0, 1.0])
+    with pytest.raises(QpDataError, match=r"H \(2 x 2\) should be positive definite"):
+        SoftDualSolver(qp, qp, 1e6, 1.0)
+    qp = ParametricQp(H=np.eye(2), F=np.zeros((2, 1)))
+    with pytest.raises(QpDataError, match="quadratic is 0.0 but should be > 0"):
+        SoftDualSolver(qp, qp, 1e6, 0.0)
+    assert SoftQp(ParametricQp(H=np.diag([1.0, 0.0]), F=np.zeros((2, 1)), ubz=[1.0, 1.0]))._dual is None
