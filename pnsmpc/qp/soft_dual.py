@@ -120,40 +120,38 @@ class SoftDualSolver:
         on = self.slack[ks] >= 0
         return np.bincount(self.slack[ks[on]], weights=values[on], minlength=self.n_slack)
 
-    def _q(self, ws: _WorkingSet, extra: tuple[int, float] | None = None) -> np.ndarray:
+    def _q(self, ws: _WorkingSet, extra: tuple[int, float] | None = None, ks=None) -> np.ndarray:
         """rho - (multipliers of the active rows of each slack), minus ``extra = (i, mu)``
         (the constraint being added): mu_i of a fixed slack, -c s_i of a free one."""
-        q = self.rho - self._per_slack(np.asarray(ws.ks, dtype=int), ws.mu)
+        q = self.rho - self._per_slack(np.array(ws.ks, dtype=np.intp) if ks is None else ks, ws.mu)
         if extra is not None and extra[0] >= 0:
             q[extra[0]] -= extra[1]
         return q
 
     # ------------------------------------------------------------------ iterations
-    def _blocking(self, ws: _WorkingSet, free: np.ndarray, a: np.ndarray, i_p: int, mu_p: float):
+    def _blocking(self, ws: _WorkingSet, sl: np.ndarray, free: np.ndarray, a: np.ndarray, i_p: int,
+                  mu_p: float):
         """Step lengths to the first active row whose multiplier reaches 0 (multipliers move by
         -a per unit step) and to the first fixed slack whose mu_i reaches 0: (t, row position,
-        t, slack)."""
-        pos = np.flatnonzero(a > 0)
+        t, slack). ``sl``: the slacks of the active rows (-1: hard)."""
         t_r, r_blk = np.inf, -1
-        if pos.size:
-            ratio = ws.mu[pos] / a[pos]
-            n = int(np.argmin(ratio))
-            t_r, r_blk = float(ratio[n]), int(pos[n])
-        sl = self.slack[ws.ks] if ws.ks else np.zeros(0, dtype=int)
+        if a.size:
+            ratio = np.divide(ws.mu, a, out=np.full(a.size, np.inf), where=a > 0)
+            r_blk = int(np.argmin(ratio))
+            t_r = float(ratio[r_blk])
         on = sl >= 0
         dq = np.bincount(sl[on], weights=a[on], minlength=self.n_slack)
         if i_p >= 0:
             dq[i_p] -= 1.0
-        cand = np.flatnonzero((dq < 0) & ~free)
-        t_s, s_blk = np.inf, -1
-        if cand.size:
-            q = self.rho - np.bincount(sl[on], weights=ws.mu[on], minlength=self.n_slack)[cand]
-            if i_p >= 0:
-                q[cand == i_p] -= mu_p
-            ratio = np.maximum(q, 0.0) / -dq[cand]
-            n = int(np.argmin(ratio))
-            t_s, s_blk = float(ratio[n]), int(cand[n])
-        return t_r, r_blk, t_s, s_blk
+        blocks = (dq < 0) & ~free
+        if not blocks.any():
+            return t_r, r_blk, np.inf, -1
+        q = self.rho - np.bincount(sl[on], weights=ws.mu[on], minlength=self.n_slack)
+        if i_p >= 0:
+            q[i_p] -= mu_p
+        ratio = np.divide(np.maximum(q, 0.0), -dq, out=np.full(self.n_slack, np.inf), where=blocks)
+        s_blk = int(np.argmin(ratio))
+        return t_r, r_blk, float(ratio[s_blk]), s_blk
 
     def _set_free(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray, i: int, value: bool) -> None:
         free[i] = value
@@ -169,17 +167,18 @@ class SoftDualSolver:
         mu_p = 0.0
         inv_c = 1.0 / self.c
         while True:
+            sl = self.slack[np.array(ws.ks, dtype=np.intp)]
             if is_row:
                 m = ws.Yb[p, :]
                 m_pp = self._Mz[p, p] + (inv_c if i_p >= 0 and free[i_p] else 0.0)
             else:
-                m = (self.slack[ws.ks] == i_p) * inv_c if ws.ks else np.zeros(0)
+                m = (sl == i_p) * inv_c
                 m_pp = inv_c
             a = ws.Sinv @ m
             sigma = float(m_pp - m @ a)
             dep = sigma <= DEPENDENCE_TOL * m_pp
             t_full = np.inf if dep else value / sigma
-            t_r, r_blk, t_s, s_blk = self._blocking(ws, free, a, i_p, mu_p)
+            t_r, r_blk, t_s, s_blk = self._blocking(ws, sl, free, a, i_p, mu_p)
             t = min(t_full, t_r, t_s)
             if not np.isfinite(t):
                 return False
@@ -201,12 +200,13 @@ class SoftDualSolver:
     def _most_violated(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray) -> tuple[int, float, float]:
         """(constraint, violation, drift): a row k >= 0 (value > 0) or ~i for a free slack
         i < 0; drift is the largest |value| of the active rows (zero in exact arithmetic)."""
-        y = y0F - ws.Yb @ ws.mu if ws.ks else y0F.copy()
-        drift = float(np.abs(y[ws.ks]).max(initial=0.0))
-        y[ws.ks] = -np.inf
+        ks = np.array(ws.ks, dtype=np.intp)
+        y = y0F - ws.Yb @ ws.mu if ks.size else y0F.copy()
+        drift = float(np.abs(y[ks]).max(initial=0.0))
+        y[ks] = -np.inf
         k = int(np.argmax(y))
         if free.any():
-            neg = np.where(free, self._q(ws) / self.c, -np.inf)  # -s_i of the free slacks
+            neg = np.where(free, self._q(ws, ks=ks) / self.c, -np.inf)  # -s_i of the free slacks
             i = int(np.argmax(neg))
             if neg[i] > y[k]:
                 return ~i, float(neg[i]), drift
