@@ -143,11 +143,13 @@ class SoftQp:
         active set then starts the dual solver (see the module docstring)."""
         pattern = self._dual.start_violations(theta)
         warm, best = None, -1.0
-        for other, ws in self._warm:
-            union = np.count_nonzero(pattern | other)
-            score = np.count_nonzero(pattern & other) / union if union else 1.0
-            if score > best:
-                warm, best = ws, score
+        if self._warm:
+            others = np.array([other for other, _ in self._warm])
+            union = np.count_nonzero(others | pattern, axis=1)
+            score = np.count_nonzero(others & pattern, axis=1) / np.maximum(union, 1)
+            score[union == 0] = 1.0
+            n = int(np.argmax(score))  # the newest of the most similar
+            warm, best = self._warm[n][1], float(score[n])
         layer = None
         if best < SOFT_WARM_SIMILARITY:  # a dissimilar working set costs more steps than a cold start
             warm = None
