@@ -243,10 +243,12 @@ class SoftDualSolver:
         fac = self._factor(ws)
         if fac is None:
             return False
-        inv, info = lapack.dpotri(fac[0], lower=1)
+        # S^-1 = L^-T L^-1 by the triangular inverse: LAPACK's dpotri took ~6 ms per call
+        # (against 0.07 ms) with OpenBLAS's default threads on the loaded 2-core machine
+        Linv, info = lapack.dtrtri(np.tril(fac[0]), lower=1)
         if info != 0:
             return False
-        ws.Sinv = np.tril(inv) + np.tril(inv, -1).T
+        ws.Sinv = Linv.T @ Linv
         return True
 
     def _restore(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray) -> int:
