@@ -79,6 +79,9 @@ SOFT_QP_SOLVER = "daqp"
 
 #: above this many soft variables (z and slacks) the dense laws cost too much: Clarabel
 SOFT_VERIFIED_MAX_VARIABLES = 2000
+#: the soft dual active-set solver keeps the dual Hessian of all one-sided rows (r x r
+#: floats): up to this many rows (32 MB); above, the verified layer (DAQP) alone
+SOFT_DUAL_MAX_ROWS = 2000
 #: working sets of earlier soft answers kept as warm starts of the soft dual active-set solver
 SOFT_WARM_SETS = 16
 #: ... the one used is the most similar (Jaccard index of the rows violated at the

@@ -114,3 +114,20 @@ def test_soft_dual_solver_refuses_bad_data():
     with pytest.raises(QpDataError, match="quadratic is 0.0 but should be > 0"):
         SoftDualSolver(qp, qp, 1e6, 0.0)
     assert SoftQp(ParametricQp(H=np.diag([1.0, 0.0]), F=np.zeros((2, 1)), ubz=[1.0, 1.0]))._dual is None
+
+
+def test_qp_without_soft_rows_and_a_feasible_one():
+    # bounds only (no slack at all): the clipped unconstrained optimum
+    theta = np.array([1.0])
+    qp = ParametricQp(H=np.eye(2), F=np.array([[-3.0], [-1.0]]), ubz=[1.0, 0.5])
+    got = SoftQp(qp).solve(theta)
+    assert got.solution.path == "dual_active_set" and got.max_slack == 0.0
+    np.testing.assert_allclose(got.z, [1.0, 0.5], rtol=0, atol=1e-12)
+    # feasible rows: the soft answer is the QP's own (exact penalty), here the projection
+    # of c = (3, 1) onto z1 + z2 <= 1 (z1 - z2 >= 0.5 inactive): z = (1.5, -0.5)
+    qp = ParametricQp(H=np.eye(2), F=np.array([[-3.0], [-1.0]]), A=[[1.0, 1.0], [1.0, -1.0]],
+                      lba=[-np.inf, 0.5], uba=[1.0, np.inf])
+    got = SoftQp(qp).solve(theta)
+    assert got.solution.path == "dual_active_set" and got.max_slack <= 1e-12
+    np.testing.assert_allclose(got.z, [1.5, -0.5], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got.lam_rows, [1.5, 0.0], rtol=0, atol=1e-12)

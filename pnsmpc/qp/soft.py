@@ -36,9 +36,9 @@ from pnsmpc.qp.solution import QpSolution
 from pnsmpc.qp.socp import clarabel_settings, clarabel_solve
 from pnsmpc.qp.soft_dual import SoftDualSolver
 from pnsmpc.qp.verified import VerifiedQpSolver
-from pnsmpc.settings import (SOFT_CLARABEL_TOL, SOFT_PENALTY, SOFT_QP_SOLVER, SOFT_QUADRATIC,
-                             SOFT_VERIFIED_MAX_VARIABLES, SOFT_WARM_SETS, SOFT_WARM_SIMILARITY,
-                             VERIFY_TOL)
+from pnsmpc.settings import (SOFT_CLARABEL_TOL, SOFT_DUAL_MAX_ROWS, SOFT_PENALTY, SOFT_QP_SOLVER,
+                             SOFT_QUADRATIC, SOFT_VERIFIED_MAX_VARIABLES, SOFT_WARM_SETS,
+                             SOFT_WARM_SIMILARITY, VERIFY_TOL)
 
 __all__ = ["SOFT_METHODS", "SoftQp", "SoftSolution", "soften"]
 
@@ -99,9 +99,10 @@ class SoftQp:
     tol : float
         Verification tolerance.
     method : {"auto", "daqp", "clarabel"}
-        ``"auto"``: the soft dual active-set solver, then the verified layer (DAQP), up to
-        :data:`pnsmpc.settings.SOFT_VERIFIED_MAX_VARIABLES` soft variables (Clarabel when
-        both fail); ``"daqp"``: the verified layer only (then Clarabel); ``"clarabel"``:
+        ``"auto"``: the soft dual active-set solver (up to
+        :data:`pnsmpc.settings.SOFT_DUAL_MAX_ROWS` one-sided rows, H positive definite), then
+        the verified layer (DAQP), up to :data:`pnsmpc.settings.SOFT_VERIFIED_MAX_VARIABLES`
+        soft variables (Clarabel when both fail); ``"daqp"``: the verified layer only (then Clarabel); ``"clarabel"``:
         Clarabel only.
     """
 
@@ -117,7 +118,8 @@ class SoftQp:
         self.phase1 = soften(qp, 1.0, keep_cost=False)
         self._use_layer = method != "clarabel" and self.soft.nz <= SOFT_VERIFIED_MAX_VARIABLES
         self._dual = None
-        if method == "auto" and self._use_layer:
+        dual_rows = qp.rows.count + 2 * qp.ne  # the one-sided rows of SoftDualSolver
+        if method == "auto" and self._use_layer and dual_rows <= SOFT_DUAL_MAX_ROWS:
             try:
                 self._dual = SoftDualSolver(qp, self.soft, self.rho, self.quadratic, tol=tol)
             except QpDataError:  # H not positive definite: the verified layer alone

@@ -278,7 +278,8 @@ class SoftDualSolver:
         idx = np.asarray(ws.ks, dtype=int)
         ws.Yb = self._Mz[:, idx]  # a copy (fancy indexing)
         sl = self.slack[idx]
-        on = (sl >= 0) & free[np.maximum(sl, 0)]
+        on = sl >= 0
+        on[on] = free[sl[on]]
         if on.any():  # columns of free-slack rows: + 1/c at the rows sharing the slack
             ws.Yb[:, on] += (self.slack[:, None] == sl[None, on]) / self.c
         ws.Sinv, ws.mu = None, np.zeros(idx.size)
@@ -357,11 +358,12 @@ class SoftDualSolver:
                 self._refresh(ws, y0F)
             lam = ws.mu
             A_W, b_W = self._A[W], self._b0[W] + self._bth[W] @ theta
-            sl = np.maximum(self.slack[W], 0)
-            soft_W = (self.slack[W] >= 0) & free[sl]
+            soft_W = np.flatnonzero(self.slack[W] >= 0)
+            soft_W = soft_W[free[self.slack[W[soft_W]]]]  # active rows of free slacks
             for _ in range(2):  # Newton on the active rows' residuals, from the original data
                 z, s = self._primal(z0, W, lam, free)
-                res = A_W @ z - b_W - np.where(soft_W, s[sl], 0.0)
+                res = A_W @ z - b_W
+                res[soft_W] -= s[self.slack[W[soft_W]]]
                 lam = lam + lapack.dpotrs(fac[0], res, lower=1)[0]
         ws.mu = lam
         z, s = self._primal(z0, W, lam, free)
