@@ -23,7 +23,7 @@ from pnsmpc.qp.parametric import ParametricQp
 from pnsmpc.settings import ACTIVE_MULTIPLIER_TOL, ACTIVE_SLACK_TOL, PLUGIN_OPTIONS, TIGHT_SLACK_TOL
 
 __all__ = ["ConicBackend", "ConicResult", "REFUSED", "SOLVER_OPTIONS", "active_rows",
-           "check_solver_name", "tight_rows"]
+           "check_solver_name", "dense_dm", "tight_rows"]
 
 #: the accepted plugins and their options (:data:`pnsmpc.settings.PLUGIN_OPTIONS`)
 SOLVER_OPTIONS = PLUGIN_OPTIONS
@@ -55,6 +55,20 @@ class ConicResult:
         return iter((self.success, self.status, self.z, self.lam_x, self.lam_a))
 
 
+def dense_dm(*blocks: np.ndarray, block_bytes: int = 2**23) -> ca.DM:
+    """The vertical stack of ``blocks`` (same column count) as a dense ``DM``, filled by column
+    blocks of about ``block_bytes``: ``ca.DM(M)`` holds several copies of M at once (a 1500 x 1500
+    matrix: 18 MB of data, 120 MB peak), this holds the DM and one block. Same values."""
+    rows, cols = sum(b.shape[0] for b in blocks), blocks[0].shape[1]
+    out = ca.DM.zeros(rows, cols)
+    step = max(1, block_bytes // (8 * max(rows, 1)))
+    for j in range(0, cols, step):
+        k = min(step, cols - j)
+        chunk = np.vstack([b[:, j:j + k] for b in blocks])
+        out.nz[j * rows:(j + k) * rows] = chunk.T.ravel()  # column-major nonzeros
+    return out
+
+
 class ConicBackend:
     """One ``casadi.conic`` instance for ``qp``."""
 
@@ -63,12 +77,11 @@ class ConicBackend:
         self.qp = qp
         opts = dict(SOLVER_OPTIONS[self.name])
         opts.update(options or {})
-        nz = qp.nz
-        Ag = np.vstack((qp.A, qp.Aeq))
+        nz, nrow = qp.nz, qp.ng + qp.ne
         if self.name == "hpipm":  # one stage holding all variables (dense QP)
-            opts.update({"N": 0, "nx": [nz], "nu": [0], "ng": [Ag.shape[0]]})
-        self._H = ca.DM(qp.H)
-        self._A = ca.DM(Ag) if Ag.shape[0] else ca.DM(0, nz)
+            opts.update({"N": 0, "nx": [nz], "nu": [0], "ng": [nrow]})
+        self._H = dense_dm(qp.H)
+        self._A = dense_dm(qp.A, qp.Aeq) if nrow else ca.DM(0, nz)
         self._make_solver = lambda: ca.conic(f"pnsmpc_{self.name}", self.name,
                                              {"h": ca.Sparsity.dense(nz, nz),
                                               "a": ca.Sparsity.dense(self._A.shape[0], nz)}, opts)
