@@ -12,8 +12,8 @@ __all__ = [
     "ACTIVE_MULTIPLIER_TOL", "ACTIVE_SLACK_TOL", "CLARABEL_KTRATIO", "CLARABEL_MAX_ITER",
     "CLARABEL_TOL", "DEFAULT_QP_SOLVER", "LAW_CACHE_SIZE", "MAX_LAW_TRIES", "PD_TOL",
     "PLUGIN_OPTIONS", "POLISH_ACCEPT_TOL", "POLISH_ITERATIONS", "POLISH_TOL", "PSD_TOL",
-    "ROWS_DENSE_BYTES", "SIGN_TOL", "SOFT_CLARABEL_TOL", "SOFT_PENALTY", "SOFT_QP_SOLVER",
-    "SOFT_QUADRATIC",
+    "ROWS_DENSE_BYTES", "SIGN_TOL", "SOFT_CLARABEL_TOL", "SOFT_DUAL_DRIFT_TOL", "SOFT_DUAL_MAX_ROWS",
+    "SOFT_PENALTY", "SOFT_QP_SOLVER", "SOFT_QUADRATIC",
     "SOFT_VERIFIED_MAX_VARIABLES", "SOFT_WARM_SETS", "SOFT_WARM_SIMILARITY",
     "SYMMETRY_ATOL", "SYMMETRY_RTOL",
     "TERMINAL_LEVEL_RTOL", "TIGHT_SLACK_TOL", "VERIFY_TOL",
@@ -82,6 +82,9 @@ SOFT_VERIFIED_MAX_VARIABLES = 2000
 #: the soft dual active-set solver keeps the dual Hessian of all one-sided rows (r x r
 #: floats): up to this many rows (32 MB); above, the verified layer (DAQP) alone
 SOFT_DUAL_MAX_ROWS = 2000
+#: ... which recomputes its multipliers from scratch when an active row's value drifts from
+#: zero by more than SOFT_DUAL_DRIFT_TOL * max(1, max|row values at the start|)
+SOFT_DUAL_DRIFT_TOL = 1e-11
 #: working sets of earlier soft answers kept as warm starts of the soft dual active-set solver
 SOFT_WARM_SETS = 16
 #: ... the one used is the most similar (Jaccard index of the rows violated at the

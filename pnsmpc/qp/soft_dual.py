@@ -11,9 +11,12 @@ is solved by Goldfarb & Idnani's dual active-set method on the *full* problem in
 but with the slack bounds s_i >= 0 eliminated from the working set: a slack is either
 *fixed* (its bound active, s_i = 0, multiplier mu_i = rho - sum of the multipliers of its
 active rows, >= 0) or *free* (s_i = -(rho - sum ...)/c, >= 0). All slacks fixed and no row
-active is dual feasible (mu = rho) and is the start, so the working set W holds only the
-active z bounds and soft rows (a few dozen on scenario 2, against ~130 rows with the slack
-bounds, which made the general loop 4x slower and left residuals ~1e-5 at multipliers ~1e6).
+active is dual feasible (mu = rho): the cold start. A warm start ``(W, free)`` (an earlier
+answer's, or DAQP's active set) is made dual feasible first (rows with a negative multiplier
+dropped, fixed slacks with a negative mu_i freed). The working set W holds only the active z
+bounds and soft rows (30-70 on scenario 2; with the ~90 zero-slack bounds in it, as in a
+generic dual active-set method, the updates cost 4x more and left residuals ~1e-5 at the
+multipliers ~rho = 1e6).
 
 With the free slacks F, the dual Hessian of the rows is ``M_F = A H^-1 A' + (1/c) sum_{i in
 F} u_i u_i'`` (u_i: the rows of slack i): freeing or fixing a slack is a rank-one change of
@@ -40,13 +43,9 @@ from scipy.linalg import lapack
 from pnsmpc.control.sparse_qp import DEPENDENCE_TOL, FEASIBILITY_TOL, _WorkingSet
 from pnsmpc.qp.parametric import ParametricQp, QpDataError
 from pnsmpc.qp.solution import QpSolution
-from pnsmpc.settings import ACTIVE_MULTIPLIER_TOL, VERIFY_TOL
+from pnsmpc.settings import ACTIVE_MULTIPLIER_TOL, SOFT_DUAL_DRIFT_TOL, VERIFY_TOL
 
 __all__ = ["SoftDualSolver"]
-
-#: the multipliers are recomputed from scratch when an active row's value drifts from zero
-#: by more than DRIFT_TOL * max(1, max|row values at the start|)
-DRIFT_TOL = 1e-11
 
 
 class SoftDualSolver:
@@ -326,7 +325,7 @@ class SoftDualSolver:
                 its, fresh, free[:], y0F = 0, False, False, self._Y0 @ theta1
                 ws = _WorkingSet(self.n_rows)
         status = "max_iterations"
-        drift_tol = DRIFT_TOL * max(1.0, float(np.abs(y0F).max()))
+        drift_tol = SOFT_DUAL_DRIFT_TOL * max(1.0, float(np.abs(y0F).max()))
         while its < self.max_iterations:
             p, viol, drift = self._most_violated(ws, free, y0F)
             if drift > drift_tol and not fresh:  # the updated inverse lost accuracy: afresh
