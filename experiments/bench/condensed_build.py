@@ -114,13 +114,13 @@ def run_child(M: int, topology: str, seed: int, trace: bool) -> dict:
                           capture_output=True, text=True, env=env, cwd=ROOT)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith(PREFIX)]
     if proc.returncode != 0 or not lines:
-        return {"error": f"exit {proc.returncode}: {proc.stderr.strip()[-400:]}"}
+        return {"M": M, "topology": topology, "error": f"exit {proc.returncode}: {proc.stderr.strip()[-400:]}"}
     return json.loads(lines[-1][len(PREFIX):])
 
 
 def _row(r: dict, t: dict) -> str:
     if "error" in r:
-        return f"| {r.get('M', '?')} | error: {r['error']} |"
+        return f"| {r['M']} {r['topology']} | error: {r['error']} |"
     trace = f"{t['tracemalloc_peak_mb']:.0f}" if "tracemalloc_peak_mb" in t else t.get("error", "?")
     return (f"| {r['M']} {r['topology']} | {r['nz']} x {r['rows']} | {r['build_s']:.2f} | {r['build_cpu_s']:.2f} "
             f"| {r['rss_imports_mb']:.0f} | {r['rss_before_mb']:.0f} | {r['rss_after_mb']:.0f} "
