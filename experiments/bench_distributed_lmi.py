@@ -51,7 +51,8 @@ def measure_distributed(M: int, topology: str = "ring_chords", seed: int = 1, ma
     return {"M": M, "topology": topology, "seed": seed, "ties": len(net.ties), "data_time": t_data,
             "design_time": t_design, "area_time_mean": float(times.mean()), "area_time_max": float(times.max()),
             "area_cpu_mean": float(cpu.mean()), "area_cpu_max": float(cpu.max()), "load_average": os.getloadavg()[0],
-            "rounds": design.iterations, "certify_time": t_cert, "certified": cert.passed,
+            "rounds": design.iterations, "gain_weight": design.gain_weight, "certify_time": t_cert,
+            "certified": cert.passed,
             "min_pivot_decrease": cert.min_pivot_decrease, "min_pivot_schur": cert.min_pivot_schur,
             "local_min_eig": cert.local_min_eig, "min_eig_S": cert.min_eig_S,
             "network_level": design.network_level, "peak_rss_mb": getrusage_peak_mb()}
@@ -122,9 +123,11 @@ def _child(kind: str, M: int, topology: str, seed: int, max_iterations: int) -> 
 
 
 def _table(rows: list[dict]) -> str:
-    head = ("| M | ties | rounds | design wall (s) | per area wall mean / max (s) | per area CPU mean / max (s) "
-            "| certify (s) | peak RSS (MB) | load avg | certified |\n|---|---|---|---|---|---|---|---|---|---|")
-    body = [f"| {r['M']} | {r.get('ties', '')} | {r.get('rounds', '')} | {r.get('design_time', float('nan')):.1f} | "
+    head = ("| M | ties | rounds | gain weight | design wall (s) | per area wall mean / max (s) "
+            "| per area CPU mean / max (s) | certify (s) | peak RSS (MB) | load avg | certified |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|")
+    body = [f"| {r['M']} | {r.get('ties', '')} | {r.get('rounds', '')} | {r.get('gain_weight', '')} | "
+            f"{r.get('design_time', float('nan')):.1f} | "
             f"{r.get('area_time_mean', float('nan')):.3f} / {r.get('area_time_max', float('nan')):.3f} | "
             f"{r.get('area_cpu_mean', float('nan')):.3f} / {r.get('area_cpu_max', float('nan')):.3f} | "
             f"{r.get('certify_time', float('nan')):.2f} | {r.get('peak_rss_mb', float('nan')):.0f} | "

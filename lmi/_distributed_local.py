@@ -168,10 +168,30 @@ def unview(W: np.ndarray, key: tuple, i, p_first: int) -> np.ndarray:
     return -W[np.ix_(perm, perm)]
 
 
-def local_lqr(label, sub: Subsystem, scale: float) -> np.ndarray:
-    """The local LQR gain of (A_i, B_i, Q_i, R_i) (u = K x); own data only."""
+def gain_weights(sub: Subsystem, weight: float) -> np.ndarray:
+    """State weight of the local gain design: Q_i itself for ``weight`` 1, else the coupling output kept.
+
+    With Pi the orthogonal projector onto the row space of H_i (the coupling output y_i = H_i x_i
+    that the neighbours feel): Pi Q_i Pi + weight (I - Pi) Q_i (I - Pi). ``weight`` < 1 lowers
+    the weight of the other states, so the gain regulates what the ties carry more and leans
+    less on the tie springs in A_ii (which assume the neighbours' outputs at rest).
+    """
+    if weight == 1.0:
+        return sub.Q
+    H = sub.H
+    Pi = H.T @ np.linalg.pinv(H @ H.T) @ H
+    rest = np.eye(Pi.shape[0]) - Pi
+    Qg = Pi @ sub.Q @ Pi + weight * (rest @ sub.Q @ rest)
+    return 0.5 * (Qg + Qg.T)
+
+
+def local_lqr(label, sub: Subsystem, scale: float, weight: float = 1.0) -> np.ndarray:
+    """The local LQR gain of (A_i, B_i, Q_g, R_i) (u = K x), Q_g = :func:`gain_weights`; own data only.
+
+    The certificate always uses the true cost Q_i + K_i'R_iK_i; ``weight`` only shapes the gain.
+    """
     try:
-        P = sla.solve_discrete_are(sub.A, sub.B, sub.Q / scale, sub.R / scale)
+        P = sla.solve_discrete_are(sub.A, sub.B, gain_weights(sub, weight) / scale, sub.R / scale)
         K = -np.linalg.solve(sub.R / scale + sub.B.T @ P @ sub.B, sub.B.T @ P @ sub.A)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise LmiInfeasibleError(

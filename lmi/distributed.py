@@ -11,7 +11,10 @@ block-diagonal S = diag(S_i), K = diag(K_i) with the GLOBAL decrease
 
 Method (neighbourhood relaxation in the spirit of Conte, Jones, Morari & Zeilinger,
 Automatica 2016). Each area takes the local LQR gain K_i of (A_i, B_i, Q_i, R_i) (own
-data only). With w_i = (x_i, y_j for j in N_i), F_i = [A_i + B_i K_i, C_ij ...] and
+data only); if the consensus below certifies nothing within RUNG_ROUNDS rounds, every area
+switches to the LQR gain with the weights of its non-output states scaled by the next rung of
+GAIN_LADDER (the gain then leans less on the tie springs in A_i, which assume the neighbours'
+outputs at rest) and the consensus restarts. With w_i = (x_i, y_j for j in N_i), F_i = [A_i + B_i K_i, C_ij ...] and
 
     G_i(S_i) = F_i' S_i F_i - blkdiag((1-eps) S_i - Q_i - K_i'R_iK_i, 0)
 
@@ -90,6 +93,12 @@ DEFAULT_RHO = 30.0
 RELAXATION = 1.8
 #: consensus rounds between two check steps (each costs about one round)
 CHECK_EVERY = 2
+#: weights of the states other than the coupling output in the local gain design, tried in
+#: turn by :func:`design_distributed` (1: the plain local LQR gain; see ``gain_weights``)
+GAIN_LADDER = (1.0, 0.1)
+#: consensus rounds a rung of the ladder gets before the next one is tried (the last rung
+#: gets the rest of the budget)
+RUNG_ROUNDS = 40
 
 
 @dataclass
@@ -124,6 +133,9 @@ class DistributedDesign:
     subsystems : dict
         The (validated) data the design was made for.
     certificate : GlobalCertificate or None
+    gain_weight : float
+        Weight of the non-output states in the local gain design that succeeded (the rung
+        of :data:`GAIN_LADDER`); redesigns use the same.
     """
 
     labels: tuple
@@ -142,6 +154,7 @@ class DistributedDesign:
     rho: float
     subsystems: dict = field(default_factory=dict, repr=False)
     certificate: GlobalCertificate | None = None
+    gain_weight: float = 1.0
 
 
 @dataclass
@@ -291,11 +304,13 @@ def _ties(subs: dict, keys: dict, active: set, old: DistributedDesign | None, sc
 
 
 def _run_design(subs: dict, nbrs: dict, active: list, old: DistributedDesign | None, eps: float,
-                rho: float, scale: float, max_iterations: int) -> DistributedDesign:
+                rho: float, scale: float, max_iterations: int, gain_weight: float,
+                spent: dict | None = None) -> DistributedDesign:
     """Redesign ``active``; their kept neighbours only re-check their LMI (2) with S_k, K_k fixed.
 
     The ties touching an active area are free (the kept end accepts a new Z_e only if its
     own LMI still holds with its unchanged S_k); every other tie and ingredient is kept.
+    ``spent`` accumulates rounds and per-area times over the rungs of a ladder (also on failure).
     """
     labels, act = tuple(subs), set(active)
     keys = tie_keys(labels, nbrs, old)
@@ -303,7 +318,7 @@ def _run_design(subs: dict, nbrs: dict, active: list, old: DistributedDesign | N
         if lab not in act and (old is None or lab not in old.S or not _same(subs[lab], old.subsystems[lab])):
             raise LmiInputError(f"subsystem {lab!r} is not redesigned but has no design or its data changed; "
                                 "redesign it too")
-    K = {lab: (local_lqr(lab, subs[lab], scale) if lab in act else old.K[lab]) for lab in labels}
+    K = {lab: (local_lqr(lab, subs[lab], scale, gain_weight) if lab in act else old.K[lab]) for lab in labels}
     Z, free = _ties(subs, keys, act, old, scale)
     checkers = [lab for lab in labels if lab not in act and any(j in act for j in nbrs[lab])]
     locs = {lab: local_lmi(lab, subs, nbrs, keys, K[lab], eps, scale) for lab in labels if lab in act}
@@ -312,6 +327,11 @@ def _run_design(subs: dict, nbrs: dict, active: list, old: DistributedDesign | N
         locs[lab] = local_lmi(lab, subs, nbrs, keys, K[lab], eps, scale, fixed_S=old.S[lab] / scale,
                               fixed_Z=fixed)
     run = _consensus(locs, Z, free, LocalProblems(rho), max_iterations)
+    spent = {"rounds": 0, "times": {}, "cpu": {}} if spent is None else spent
+    spent["rounds"] += run.iterations
+    for lab in run.times:
+        spent["times"][lab] = spent["times"].get(lab, 0.0) + run.times[lab]
+        spent["cpu"][lab] = spent["cpu"].get(lab, 0.0) + run.cpu_times[lab]
     if run.failing:
         raise LmiNumericalError(
             f"no certified local design after {run.iterations} consensus rounds: the local LMI of "
@@ -321,10 +341,10 @@ def _run_design(subs: dict, nbrs: dict, active: list, old: DistributedDesign | N
     levels = {lab: (area_level(subs[lab], S[lab], K[lab]) if lab in act else old.levels[lab]) for lab in labels}
     design = DistributedDesign(
         labels=labels, S=S, K=K, Z=Zout, levels=levels, network_level=min(levels.values()),
-        area_times={lab: run.times.get(lab, 0.0) for lab in labels},
-        area_cpu_times={lab: run.cpu_times.get(lab, 0.0) for lab in labels}, iterations=run.iterations,
+        area_times={lab: spent["times"].get(lab, 0.0) for lab in labels},
+        area_cpu_times={lab: spent["cpu"].get(lab, 0.0) for lab in labels}, iterations=spent["rounds"],
         redesigned=tuple(lab for lab in labels if lab in act), checked=tuple(checkers), scale=scale,
-        eps=eps, rho=rho, subsystems=subs)
+        eps=eps, rho=rho, subsystems=subs, gain_weight=gain_weight)
     design.certificate = certify_global(design)
     if not design.certificate.passed:
         raise LmiNumericalError("the assembled design failed its global certificate: "
@@ -337,8 +357,17 @@ def _scale_of(subs: dict) -> float:
 
 
 def design_distributed(subsystems: Mapping, *, eps: float = DEFAULT_EPS, rho: float = DEFAULT_RHO,
-                       max_iterations: int = 100, scale: float | None = None) -> DistributedDesign:
+                       max_iterations: int = 100, scale: float | None = None,
+                       gain_ladder: Iterable[float] = GAIN_LADDER, rung_rounds: int = RUNG_ROUNDS) -> DistributedDesign:
     """Design block-diagonal S, K from local problems (own and neighbours' data only).
+
+    Gain ladder: every area first takes its plain local LQR gain (weight 1). If the
+    consensus has not certified every area within ``rung_rounds`` rounds, every area
+    recomputes its gain with the next weight of ``gain_ladder`` on its non-output states
+    (:func:`lmi._distributed_local.gain_weights`: the gain then regulates the coupling output
+    more and leans less on the tie springs of A_ii) and the consensus restarts from Z = 0.
+    The switch is a network-wide flag, like the stop flag. The last rung gets the rest of the
+    ``max_iterations`` rounds. Rounds and per-area times count every rung.
 
     Parameters
     ----------
@@ -352,6 +381,10 @@ def design_distributed(subsystems: Mapping, *, eps: float = DEFAULT_EPS, rho: fl
         Consensus rounds before giving up.
     scale : float, optional
         Normalization of Q, R (default their largest entry); kept by :func:`redesign`.
+    gain_ladder : iterable of float
+        Weights in (0, 1] of the non-output states in the local gain design, tried in turn.
+    rung_rounds : int
+        Rounds each rung but the last gets.
 
     Returns
     -------
@@ -371,9 +404,24 @@ def design_distributed(subsystems: Mapping, *, eps: float = DEFAULT_EPS, rho: fl
         raise LmiInputError(f"eps must be in [0, 1), got {eps!r}")
     if not rho > 0 or not max_iterations >= 0:
         raise LmiInputError(f"rho must be > 0 and max_iterations >= 0, got {rho!r}, {max_iterations!r}")
+    ladder = tuple(float(w) for w in gain_ladder)
+    if not ladder or not all(0.0 < w <= 1.0 for w in ladder) or not rung_rounds >= 1:
+        raise LmiInputError(f"gain_ladder must be non-empty weights in (0, 1] and rung_rounds >= 1, got "
+                            f"{ladder!r}, {rung_rounds!r}")
     subs, nbrs = validated(subsystems)
     scale = _scale_of(subs) if scale is None else float(scale)
-    return _run_design(subs, nbrs, list(subs), None, eps, rho, scale, max_iterations)
+    spent: dict = {"rounds": 0, "times": {}, "cpu": {}}
+    for r, weight in enumerate(ladder):
+        last = r == len(ladder) - 1
+        left = max_iterations - spent["rounds"]
+        try:
+            return _run_design(subs, nbrs, list(subs), None, eps, rho, scale, left if last else min(rung_rounds, left),
+                               weight, spent)
+        except LmiNumericalError as exc:
+            if last:
+                raise LmiNumericalError(f"{exc} (local gain weights tried: {ladder!r}; {spent['rounds']} rounds in "
+                                        "all)") from exc
+    raise AssertionError("unreachable: the last rung returns or raises")
 
 
 def redesign(design: DistributedDesign, subsystems: Mapping, areas: Iterable,
@@ -390,7 +438,8 @@ def redesign(design: DistributedDesign, subsystems: Mapping, areas: Iterable,
     unknown = [a for a in areas if a not in subs]
     if unknown:
         raise LmiInputError(f"redesign: unknown subsystem(s) {unknown!r}")
-    return _run_design(subs, nbrs, active, design, design.eps, design.rho, design.scale, max_iterations)
+    return _run_design(subs, nbrs, active, design, design.eps, design.rho, design.scale, max_iterations,
+                           design.gain_weight)
 
 
 def check_plug_in(design: DistributedDesign, subsystems: Mapping, label,
@@ -409,7 +458,8 @@ def check_plug_in(design: DistributedDesign, subsystems: Mapping, label,
         raise LmiInputError(f"plug-in of {label!r}: it must be new (absent from the design) and in the data")
     active = [lab for lab in subs if lab == label or lab in set(nbrs[label])]
     try:
-        new = _run_design(subs, nbrs, active, design, design.eps, design.rho, design.scale, max_iterations)
+        new = _run_design(subs, nbrs, active, design, design.eps, design.rho, design.scale, max_iterations,
+                           design.gain_weight)
     except (LmiInfeasibleError, LmiNumericalError) as exc:
         return PlugInDecision(False, f"refused: {exc}", tuple(active), None, time.perf_counter() - tic)
     if not new.network_level >= min_level:
@@ -443,7 +493,8 @@ def check_unplug(design: DistributedDesign, subsystems: Mapping, label,
                           subsystems={k: (subs[k] if k in former and k not in must else v)
                                       for k, v in design.subsystems.items() if k != label})
     try:
-        new = _run_design(subs, nbrs, must, kept_design, design.eps, design.rho, design.scale, max_iterations)
+        new = _run_design(subs, nbrs, must, kept_design, design.eps, design.rho, design.scale, max_iterations,
+                           design.gain_weight)
     except (LmiInfeasibleError, LmiNumericalError) as exc:
         return PlugInDecision(False, f"the remaining network could not be certified: {exc}", tuple(must), None,
                               time.perf_counter() - tic)

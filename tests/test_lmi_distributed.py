@@ -13,9 +13,10 @@ import pytest
 import scipy.linalg as sla
 
 import pnsmpc
-from lmi import LmiInfeasibleError, LmiInputError
-from lmi._distributed_local import local_lmi, local_matrix, validated, view
-from lmi.distributed import Subsystem, certify_global, check_plug_in, design_distributed, redesign
+from lmi import LmiInfeasibleError, LmiInputError, LmiNumericalError
+from lmi._distributed_local import local_lmi, local_lqr, local_matrix, validated, view
+from lmi.distributed import (RUNG_ROUNDS, Subsystem, certify_global, check_plug_in, design_distributed,
+                             redesign)
 from lmi._distributed_local import tie_keys  # the tie orientation the design used
 from pnsmpc.mpc.distributed_terminal import (DistributedTerminalError, area_dss_blocks, area_subsystems,
                                              distributed_terminal, plug_in, unplug)
@@ -83,6 +84,7 @@ def test_global_certificate_holds_on_the_scenarios(scenarios):
         _check_against_dense(net, res)
         assert res.certificate.decrease_ok and res.certificate.schur_ok
         assert set(res.S) == set(net.area_ids)
+        assert res.design.gain_weight == 1.0  # the plain local LQR gains suffice: first rung
 
 
 def test_local_lmis_sum_to_the_global_decrease(scenarios):
@@ -235,3 +237,72 @@ def test_an_area_without_ties_is_designed_alone():
     Acl = lone.A + lone.B @ design.K["alone"]
     D = Acl.T @ design.S["alone"] @ Acl - design.S["alone"] + lone.Q + design.K["alone"].T @ lone.R @ design.K["alone"]
     assert np.linalg.eigvalsh(D)[-1] <= 0
+
+
+def _piece_of_the_m1000_network(center: int = 437, hops: int = 2):
+    """The areas within ``hops`` ties of ``center`` in the benchmark's M = 1000 network (ring_chords,
+    seed 1), as a network of their own: the ties to the rest are dropped (each area keeps its
+    A_ii, so its ties to the rest act as ties to buses at rest)."""
+    net = synthetic_network(1000, seed=1)
+    nb = {a.id: {net.areas[j].id for j, _ in net.neighbours(i)} for i, a in enumerate(net.areas)}
+    keep = {center}
+    for _ in range(hops):
+        keep |= {j for a in keep for j in nb[a]}
+    full = area_subsystems(net, _margin(net))
+    return {a: dataclasses.replace(full[a], coupling={j: C for j, C in full[a].coupling.items() if j in keep})
+            for a in sorted(keep)}
+
+
+def _dense_decrease(subs, design):
+    """lambda_max of the assembled global decrease matrix / lambda_max(S) and rho(A+BK), dense."""
+    labels = list(subs)
+    pos = {a: k for k, a in enumerate(labels)}
+    n = 4 * len(labels)
+    A = np.zeros((n, n))
+    for a in labels:
+        i = 4 * pos[a]
+        A[i:i + 4, i:i + 4] = subs[a].A
+        for j, C in subs[a].coupling.items():
+            A[i:i + 4, 4 * pos[j]:4 * pos[j] + 4] += np.asarray(C) @ subs[j].H
+    B = sla.block_diag(*[subs[a].B for a in labels])
+    K = sla.block_diag(*[design.K[a] for a in labels])
+    S = sla.block_diag(*[design.S[a] for a in labels])
+    Q = sla.block_diag(*[subs[a].Q for a in labels])
+    R = sla.block_diag(*[subs[a].R for a in labels])
+    Acl = A + B @ K
+    D = Acl.T @ S @ Acl - (1.0 - design.eps) * S + Q + K.T @ R @ K
+    return np.linalg.eigvalsh(0.5 * (D + D.T))[-1] / np.linalg.eigvalsh(S)[-1], np.abs(np.linalg.eigvals(Acl)).max()
+
+
+def test_gain_ladder_certifies_where_the_plain_local_lqr_gains_fail():
+    """17 areas of the M = 1000 network: the plain local LQR gains (the old design) find no
+    certified design in 100 rounds; the ladder's second rung (non-output weights 0.1) does."""
+    subs = _piece_of_the_m1000_network()
+    assert len(subs) == 17
+    with pytest.raises(LmiNumericalError, match=r"stays infeasible.*gain weights tried: \(1\.0,\)"):
+        design_distributed(subs, gain_ladder=(1.0,))
+    d = design_distributed(subs)
+    assert d.gain_weight == 0.1 and d.iterations > RUNG_ROUNDS  # the first rung was given up
+    assert d.certificate.passed, d.certificate.failures
+    assert d.certificate.decrease_ok and d.certificate.schur_ok
+    rel, rho = _dense_decrease(subs, d)  # the independent dense check of (1)
+    assert rel <= 1e-9 and rho < 1.0
+    # the gains are the weighted LQR gains, not the plain ones
+    scale = d.scale
+    for a in (437, 323):
+        plain = local_lqr(a, subs[a], scale)
+        assert not np.allclose(d.K[a], plain)
+        Qg = subs[a].Q.copy()
+        Qg[1:, 1:] *= 0.1  # H picks the angle (state 0) and Q is diagonal
+        P = sla.solve_discrete_are(subs[a].A, subs[a].B, Qg / scale, subs[a].R / scale)
+        K = -np.linalg.solve(subs[a].R / scale + subs[a].B.T @ P @ subs[a].B, subs[a].B.T @ P @ subs[a].A)
+        np.testing.assert_allclose(d.K[a], K, rtol=1e-10, atol=0)
+
+
+def test_gain_ladder_input_is_checked():
+    subs = area_subsystems(pnsmpc.load_scenario("scenario1"))
+    for bad in ((), (0.0,), (1.0, 1.5)):
+        with pytest.raises(LmiInputError, match="gain_ladder"):
+            design_distributed(subs, gain_ladder=bad)
+    with pytest.raises(LmiInputError, match="rung_rounds"):
+        design_distributed(subs, rung_rounds=0)
