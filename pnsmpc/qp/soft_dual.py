@@ -119,13 +119,10 @@ class SoftDualSolver:
         on = self.slack[ks] >= 0
         return np.bincount(self.slack[ks[on]], weights=values[on], minlength=self.n_slack)
 
-    def _q(self, ws: _WorkingSet, extra: tuple[int, float] | None = None, ks=None) -> np.ndarray:
-        """rho - (multipliers of the active rows of each slack), minus ``extra = (i, mu)``
-        (the constraint being added): mu_i of a fixed slack, -c s_i of a free one."""
-        q = self.rho - self._per_slack(np.array(ws.ks, dtype=np.intp) if ks is None else ks, ws.mu)
-        if extra is not None and extra[0] >= 0:
-            q[extra[0]] -= extra[1]
-        return q
+    def _q(self, ws: _WorkingSet, ks: np.ndarray | None = None) -> np.ndarray:
+        """rho - (multipliers of the active rows of each slack): mu_i of a fixed slack, -c s_i
+        of a free one (``ks``: ws.ks as an array, when at hand)."""
+        return self.rho - self._per_slack(np.array(ws.ks, dtype=np.intp) if ks is None else ks, ws.mu)
 
     # ------------------------------------------------------------------ iterations
     def _blocking(self, ws: _WorkingSet, sl: np.ndarray, free: np.ndarray, a: np.ndarray, i_p: int,
