@@ -81,10 +81,15 @@ class OptiReferenceMpc:
                     "ipopt.acceptable_iter": 0}
             opti.solver(self.solver_name, {**opts, **(solver_options or {})})
         self.opti = opti
-        params = [x0, load, w] if pb.q else [x0, load]
-        self.function = opti.to_function("opti_mpc", params, [U[:, 0], U])
+        self._io = ([x0, load, w] if pb.q else [x0, load], [U[:, 0], U])
+        self._build()
+
+    def _build(self) -> None:
+        """A fresh solver instance (qpOASES keeps its working set from call to call)."""
+        pb = self.problem
+        self.function = self.opti.to_function("opti_mpc", *self._io)
         with native_stdout_silenced():  # the solver (and qpOASES's banner) is created at first call
-            self.function(*self._args(np.zeros(pb.n), np.zeros(pb.p), np.zeros((N, pb.q))))
+            self.function(*self._args(np.zeros(pb.n), np.zeros(pb.p), np.zeros((pb.N, pb.q))))
 
     def reset(self) -> None:
         pass
@@ -99,14 +104,25 @@ class OptiReferenceMpc:
         """The optimal input sequence (m, N)."""
         return np.array(self.function(*self._args(x, load, w))[1])
 
+    def _solve(self, x, load, w) -> np.ndarray:
+        with native_stdout_silenced():  # qpOASES prints errors whatever printLevel says
+            u = np.array(self.function(*self._args(x, load, w))[0]).ravel()
+        if not self.function.stats().get("success", True):
+            raise RuntimeError(str(self.function.stats().get("return_status")))
+        return u
+
     def step(self, x, load, w=None):
         from pnsmpc.control.protocol import ControlStep
 
         t0 = time.perf_counter()
         try:
-            u = np.array(self.function(*self._args(x, load, w))[0]).ravel()
-            if not self.function.stats().get("success", True):
-                raise RuntimeError(str(self.function.stats().get("return_status")))
+            try:
+                u = self._solve(x, load, w)
+            except RuntimeError:
+                # qpOASES hot-starts from the previous call, also after a failed one; a
+                # failure is only believed from a fresh instance
+                self._build()
+                u = self._solve(x, load, w)
             status = "optimal"
         except RuntimeError as exc:
             u = self.problem.clipped_equilibrium_input(load)
