@@ -17,6 +17,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
+from threadpoolctl import threadpool_limits
 
 from pnsmpc.model.continuous import ContinuousModel
 from pnsmpc.model.partitioned import AreaBlocks, ModelError, PartitionedModel
@@ -193,22 +194,36 @@ def dss_partition(continuous: PartitionedModel, Ts: float) -> PartitionedModel:
     -------
     PartitionedModel
         Of kind ``"Dss"``.
+
+    Notes
+    -----
+    The exponentials run with the BLAS thread pools limited to one thread
+    (``threadpoolctl``, restored on return): they are at most a few dozen states each, and
+    with OpenBLAS's threads on a loaded 2-core machine the M = 1000 network took 7.3 s
+    instead of 0.2 s, with the same values. Other threads of the process calling BLAS at
+    that moment are limited too.
     """
     if continuous.kind != "continuous":
         raise ModelError(f"dss_partition: expected a partitioned model of kind 'continuous', found {continuous.kind!r}")
-    blocks = []
-    for b in continuous.blocks:
-        cols = {j: np.flatnonzero(np.any(Aij != 0, axis=0)) for j, Aij in b.A_ij.items()}
-        G = np.hstack([b.B_i, b.L_i, *[b.A_ij[j][:, c] for j, c in cols.items()]])
-        Aii, Gd = zoh(b.A_ii, G, Ts)
-        A_ij, k = {}, 2
-        for j, c in cols.items():
-            Aij = np.zeros_like(b.A_ij[j])
-            Aij[:, c] = Gd[:, k : k + len(c)]
-            A_ij[j] = Aij
-            k += len(c)
-        blocks.append(AreaBlocks(b.area_id, Aii, Gd[:, 0:1], Gd[:, 1:2], A_ij))
+    # One small exponential per area: OpenBLAS's threads only cost here, and on a loaded
+    # machine they made the M = 1000 Dss 30x slower (7.3 s instead of 0.2 s, same values).
+    with threadpool_limits(limits=1, user_api="blas"):
+        blocks = [_dss_block(b, Ts) for b in continuous.blocks]
     return PartitionedModel(tuple(blocks), "Dss", Ts)
+
+
+def _dss_block(b: AreaBlocks, Ts: float) -> AreaBlocks:
+    """Area ``b`` discretized alone (see :func:`dss_partition`)."""
+    cols = {j: np.flatnonzero(np.any(Aij != 0, axis=0)) for j, Aij in b.A_ij.items()}
+    G = np.hstack([b.B_i, b.L_i, *[b.A_ij[j][:, c] for j, c in cols.items()]])
+    Aii, Gd = zoh(b.A_ii, G, Ts)
+    A_ij, k = {}, 2
+    for j, c in cols.items():
+        Aij = np.zeros_like(b.A_ij[j])
+        Aij[:, c] = Gd[:, k : k + len(c)]
+        A_ij[j] = Aij
+        k += len(c)
+    return AreaBlocks(b.area_id, Aii, Gd[:, 0:1], Gd[:, 1:2], A_ij)
 
 
 def discretize_by_integration(model: ContinuousModel, scheme: str, Ts: float = 1.0, tol: float = 1e-13) -> DiscreteModel:
