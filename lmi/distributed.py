@@ -11,10 +11,10 @@ block-diagonal S = diag(S_i), K = diag(K_i) with the GLOBAL decrease
 
 Method (neighbourhood relaxation in the spirit of Conte, Jones, Morari & Zeilinger,
 Automatica 2016). Each area takes the local LQR gain K_i of (A_i, B_i, Q_i, R_i) (own
-data only); if the consensus below certifies nothing within RUNG_ROUNDS rounds, every area
-switches to the LQR gain with the weights of its non-output states scaled by the next rung of
-GAIN_LADDER (the gain then leans less on the tie springs in A_i, which assume the neighbours'
-outputs at rest) and the consensus restarts. With w_i = (x_i, y_j for j in N_i), F_i = [A_i + B_i K_i, C_ij ...] and
+data only); if that certifies nothing within RUNG_ROUNDS rounds, every area takes the LQR gain
+with its non-output state weights scaled by the next rung of GAIN_LADDER (it then leans less on
+the tie springs in A_i) and the consensus restarts. With w_i = (x_i, y_j for j in N_i),
+F_i = [A_i + B_i K_i, C_ij ...] and
 
     G_i(S_i) = F_i' S_i F_i - blkdiag((1-eps) S_i - Q_i - K_i'R_iK_i, 0)
 
@@ -93,11 +93,9 @@ DEFAULT_RHO = 30.0
 RELAXATION = 1.8
 #: consensus rounds between two check steps (each costs about one round)
 CHECK_EVERY = 2
-#: weights of the states other than the coupling output in the local gain design, tried in
-#: turn by :func:`design_distributed` (1: the plain local LQR gain; see ``gain_weights``)
+#: weights of the non-output states in the local gain design, tried in turn (1: plain LQR)
 GAIN_LADDER = (1.0, 0.1)
-#: consensus rounds a rung of the ladder gets before the next one is tried (the last rung
-#: gets the rest of the budget)
+#: consensus rounds of each rung of the ladder but the last (which gets the rest)
 RUNG_ROUNDS = 40
 
 
@@ -361,13 +359,11 @@ def design_distributed(subsystems: Mapping, *, eps: float = DEFAULT_EPS, rho: fl
                        gain_ladder: Iterable[float] = GAIN_LADDER, rung_rounds: int = RUNG_ROUNDS) -> DistributedDesign:
     """Design block-diagonal S, K from local problems (own and neighbours' data only).
 
-    Gain ladder: every area first takes its plain local LQR gain (weight 1). If the
-    consensus has not certified every area within ``rung_rounds`` rounds, every area
+    Gain ladder: if the consensus certifies nothing within ``rung_rounds`` rounds, every area
     recomputes its gain with the next weight of ``gain_ladder`` on its non-output states
-    (:func:`lmi._distributed_local.gain_weights`: the gain then regulates the coupling output
-    more and leans less on the tie springs of A_ii) and the consensus restarts from Z = 0.
-    The switch is a network-wide flag, like the stop flag. The last rung gets the rest of the
-    ``max_iterations`` rounds. Rounds and per-area times count every rung.
+    (:func:`lmi._distributed_local.gain_weights`) and the consensus restarts from Z = 0 (a
+    network-wide flag, like the stop flag). The last rung gets the rest of ``max_iterations``;
+    rounds and per-area times count every rung.
 
     Parameters
     ----------
@@ -410,18 +406,25 @@ def design_distributed(subsystems: Mapping, *, eps: float = DEFAULT_EPS, rho: fl
                             f"{ladder!r}, {rung_rounds!r}")
     subs, nbrs = validated(subsystems)
     scale = _scale_of(subs) if scale is None else float(scale)
+    return _ladder(subs, nbrs, eps, rho, scale, max_iterations, ladder, rung_rounds)
+
+
+def _ladder(subs: dict, nbrs: dict, eps: float, rho: float, scale: float, max_iterations: int,
+            ladder: tuple, rung_rounds: int) -> DistributedDesign:
+    """First design of every area, rung after rung of the gain ladder (see :func:`design_distributed`)."""
     spent: dict = {"rounds": 0, "times": {}, "cpu": {}}
-    for r, weight in enumerate(ladder):
-        last = r == len(ladder) - 1
-        left = max_iterations - spent["rounds"]
+    for weight in ladder[:-1]:
         try:
-            return _run_design(subs, nbrs, list(subs), None, eps, rho, scale, left if last else min(rung_rounds, left),
-                               weight, spent)
-        except LmiNumericalError as exc:
-            if last:
-                raise LmiNumericalError(f"{exc} (local gain weights tried: {ladder!r}; {spent['rounds']} rounds in "
-                                        "all)") from exc
-    raise AssertionError("unreachable: the last rung returns or raises")
+            return _run_design(subs, nbrs, list(subs), None, eps, rho, scale,
+                               min(rung_rounds, max_iterations - spent["rounds"]), weight, spent)
+        except LmiNumericalError:
+            continue  # the next rung, with the rounds left
+    try:
+        return _run_design(subs, nbrs, list(subs), None, eps, rho, scale, max_iterations - spent["rounds"],
+                           ladder[-1], spent)
+    except LmiNumericalError as exc:
+        raise LmiNumericalError(f"{exc} (local gain weights tried: {ladder!r}; {spent['rounds']} rounds in "
+                                "all)") from exc
 
 
 def redesign(design: DistributedDesign, subsystems: Mapping, areas: Iterable,
