@@ -11,7 +11,9 @@ def test_condensed_build_bench_reports_a_small_case(capsys):
     assert len(rows) == 1 and "error" not in rows[0]
     cells = [c.strip() for c in rows[0].strip("|").split("|")]
     assert cells[0] == "3 ring_chords" and cells[1] == "45 x 54"  # N = 15: 45 inputs; 14 x 3 angle rows + 12 terminal
-    assert float(cells[2]) > 0 and float(cells[8].strip("*")) > 0  # build time, peak increase
+    # build time; the peak RSS increase of an M = 3 build can be 0.00 MB (it fits in memory the
+    # allocator already holds) but never negative
+    assert float(cells[2]) > 0 and float(cells[8].strip("*")) >= 0
     assert cells[12] == "optimal/active_set_map" and cells[16] == "True"
 
 
