@@ -160,12 +160,9 @@ def view(Z: np.ndarray, key: tuple, i, p_first: int) -> np.ndarray:
 
 
 def unview(W: np.ndarray, key: tuple, i, p_first: int) -> np.ndarray:
-    """Inverse of :func:`view` (i's local matrix back to the tie's orientation)."""
-    if i == key[0]:
-        return W
-    p_second = W.shape[0] - p_first
-    perm = np.r_[np.arange(p_second, p_second + p_first), np.arange(p_second)]
-    return -W[np.ix_(perm, perm)]
+    """Inverse of :func:`view` (i's local matrix back to the tie's orientation): for the second
+    end the same swap with the other end's output first."""
+    return view(W, key, i, W.shape[0] - p_first)
 
 
 def gain_weights(sub: Subsystem, weight: float) -> np.ndarray:

@@ -442,7 +442,7 @@ def redesign(design: DistributedDesign, subsystems: Mapping, areas: Iterable,
     if unknown:
         raise LmiInputError(f"redesign: unknown subsystem(s) {unknown!r}")
     return _run_design(subs, nbrs, active, design, design.eps, design.rho, design.scale, max_iterations,
-                           design.gain_weight)
+                          design.gain_weight)
 
 
 def check_plug_in(design: DistributedDesign, subsystems: Mapping, label,
@@ -462,7 +462,7 @@ def check_plug_in(design: DistributedDesign, subsystems: Mapping, label,
     active = [lab for lab in subs if lab == label or lab in set(nbrs[label])]
     try:
         new = _run_design(subs, nbrs, active, design, design.eps, design.rho, design.scale, max_iterations,
-                           design.gain_weight)
+                          design.gain_weight)
     except (LmiInfeasibleError, LmiNumericalError) as exc:
         return PlugInDecision(False, f"refused: {exc}", tuple(active), None, time.perf_counter() - tic)
     if not new.network_level >= min_level:
@@ -497,7 +497,7 @@ def check_unplug(design: DistributedDesign, subsystems: Mapping, label,
                                       for k, v in design.subsystems.items() if k != label})
     try:
         new = _run_design(subs, nbrs, must, kept_design, design.eps, design.rho, design.scale, max_iterations,
-                           design.gain_weight)
+                          design.gain_weight)
     except (LmiInfeasibleError, LmiNumericalError) as exc:
         return PlugInDecision(False, f"the remaining network could not be certified: {exc}", tuple(must), None,
                               time.perf_counter() - tic)

@@ -20,6 +20,52 @@ MPCS = ("MPCfull", "MPCdiag", "MPCzero")
 EXPERIMENTS = [f"{s}/{d}_{m}" for s in SCENARIOS for d in SCHEMES for m in MPCS]
 
 
+#: a small two-area network file (tests of the command lines); ``two_area_toml`` fills it in
+TWO_AREA_NET = """\
+name = "{name}"
+Ts = 1.0
+Tsim = {Tsim}
+
+[[area]]
+id = 1
+H = 12.0
+R = 0.05
+D = 0.7
+Tt = 0.65
+Tg = 0.1
+u_max = 0.5
+
+[[area]]
+id = 7
+H = {H}
+R = {R}
+D = 0.9
+Tt = 0.4
+Tg = 0.1
+u_max = 0.65
+
+[[tie]]
+between = [1, 7]
+P = 4.0
+
+[[load_step]]
+time = 3
+area = 1
+level = 0.15
+
+[[load_step]]
+time = 12
+area = 7
+level = {level}
+"""
+
+
+def two_area_toml(name: str = "twoarea", Tsim: int = 30, H=10.0, R=0.0625, level=-0.1, N=None) -> str:
+    """The text of :data:`TWO_AREA_NET` (with an ``[mpc] N`` section when N is given)."""
+    text = TWO_AREA_NET.format(name=name, Tsim=Tsim, H=H, R=R, level=level)
+    return text if N is None else text + f"\n[mpc]\nN = {N}\n"
+
+
 class Reference:
     """Lazy access to one experiment's reference arrays: ``ref["scenario1/D_MPCzero"]["A"]``."""
 

@@ -11,58 +11,19 @@ from pathlib import Path
 
 import pytest
 
+from conftest import two_area_toml
 from experiments import sweep
 from pnsmpc import __version__
 
 ROOT = Path(__file__).resolve().parents[1]
 
-NET = """\
-name = "{name}"
-Ts = 1.0
-Tsim = {Tsim}
-
-[[area]]
-id = 1
-H = 12.0
-R = 0.05
-D = 0.7
-Tt = 0.65
-Tg = 0.1
-u_max = 0.5
-
-[[area]]
-id = 7
-H = {H}
-R = {R}
-D = 0.9
-Tt = 0.4
-Tg = 0.1
-u_max = 0.65
-
-[[tie]]
-between = [1, 7]
-P = 4.0
-
-[[load_step]]
-time = 3
-area = 1
-level = 0.15
-
-[[load_step]]
-time = 12
-area = 7
-level = {level}
-
-[mpc]
-N = {N}
-"""
 GOOD = {"name": "twoarea", "Tsim": 30, "H": 10.0, "R": 0.0625, "level": -0.1, "N": 15}
 
 
 def net_file(tmp_path: Path, **changes) -> Path:
     values = GOOD | changes
     path = tmp_path / f"{values['name']}.toml"
-    path.write_text(NET.format(**values))
+    path.write_text(two_area_toml(**values))
     return path
 
 

@@ -15,48 +15,12 @@ from pathlib import Path
 
 import pytest
 
+from conftest import two_area_toml
 from experiments import runner, sweep
 from pnsmpc import load_mat
 
 ROOT = Path(__file__).resolve().parents[1]
 
-SMALL_NET = """\
-name = "{name}"
-Ts = 1.0
-Tsim = 30
-
-[[area]]
-id = 1
-H = 12.0
-R = 0.05
-D = 0.7
-Tt = 0.65
-Tg = 0.1
-u_max = 0.5
-
-[[area]]
-id = 7
-H = 10.0
-R = 0.0625
-D = 0.9
-Tt = 0.4
-Tg = 0.1
-u_max = 0.65
-
-[[tie]]
-between = [1, 7]
-P = 4.0
-
-[[load_step]]
-time = 3
-area = 1
-level = 0.15
-
-[[load_step]]
-time = 12
-area = 7
-level = -0.1
-"""
 
 
 def values(doc: dict) -> list[dict]:
@@ -77,7 +41,7 @@ def run_main(args: list[str], capsys) -> tuple[int, str, str]:
 @pytest.fixture
 def small_net(tmp_path: Path) -> Path:
     path = tmp_path / "small.toml"
-    path.write_text(SMALL_NET.format(name="twoarea"))
+    path.write_text(two_area_toml(name="twoarea"))
     return path
 
 
@@ -105,7 +69,7 @@ def test_bad_usage_is_one_line_exit_2_nothing_written(args, fragment, tmp_path, 
 
 def test_malformed_network_file(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
-    bad.write_text(SMALL_NET.format(name="x").replace("H = 12.0", 'H = "big"'))
+    bad.write_text(two_area_toml(name="x").replace("H = 12.0", 'H = "big"'))
     out = tmp_path / "out"
     rc, _, err = run_main(["--network", str(bad), "--out", str(out)], capsys)
     assert rc == 2 and f"{bad}: area[1].H: expected" in err
@@ -115,9 +79,9 @@ def test_malformed_network_file(tmp_path, capsys):
 
 def test_duplicate_and_unsafe_network_names(tmp_path, capsys):
     a, b, c = tmp_path / "a.toml", tmp_path / "b.toml", tmp_path / "c.toml"
-    a.write_text(SMALL_NET.format(name="same"))
-    b.write_text(SMALL_NET.format(name="same"))
-    c.write_text(SMALL_NET.format(name="../escape"))
+    a.write_text(two_area_toml(name="same"))
+    b.write_text(two_area_toml(name="same"))
+    c.write_text(two_area_toml(name="../escape"))
     rc, _, err = run_main(["--network", str(a), str(b), "--out", str(tmp_path / "o")], capsys)
     assert rc == 2 and "'same'" in err
     rc, _, err = run_main(["--network", str(c), "--out", str(tmp_path / "o")], capsys)

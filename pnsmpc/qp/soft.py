@@ -152,19 +152,18 @@ class SoftQp:
             score[union == 0] = 1.0
             n = int(np.argmax(score))  # the newest of the most similar
             warm, best = self._warm[n][1], float(score[n])
-        layer = None
+        layer = None  # the dual solver exists only with the verified layer (see __init__)
         if best < SOFT_WARM_SIMILARITY:  # a dissimilar working set costs more steps than a cold start
-            warm = None
-            if self._use_layer:
-                layer = self._layer().solve(theta)
-                if layer.found:
-                    warm = self._dual.working_set_of(layer)
+            layer = self._layer().solve(theta)
+            warm = self._dual.working_set_of(layer) if layer.found else None
         sol = self._dual.solve(theta, warm)
         if sol.found:
             self._warm.insert(0, (pattern, sol.extras["working_set"]))
             del self._warm[SOFT_WARM_SETS:]
             return sol
-        return layer if layer is not None and layer.found else sol
+        if layer is None:  # warm-started and failed: the verified layer, as without the dual solver
+            layer = self._layer().solve(theta)
+        return layer if layer.found else sol
 
     def _clarabel_solve(self, which: int, theta: np.ndarray):
         """Clarabel on the soft problem (0) or the phase-1 LP (1); its solution object."""
@@ -184,9 +183,10 @@ class SoftQp:
     def solve(self, theta: np.ndarray) -> SoftSolution:
         """The soft problem at theta: verified when possible, else Clarabel's point."""
         nz = self.qp.nz
-        sol = self._dual_solve(theta) if self._dual is not None else None
-        if self._use_layer and (sol is None or (not sol.found and self._dual is None)):
-            sol = self._layer().solve(theta)
+        if self._dual is not None:
+            sol = self._dual_solve(theta)
+        else:
+            sol = self._layer().solve(theta) if self._use_layer else None
         if sol is not None and sol.found:
             z = np.clip(sol.z[:nz], self.qp.lbz, self.qp.ubz)
             return SoftSolution(True, z, float(sol.z[nz:].max(initial=0.0)), True, sol.kkt,

@@ -114,15 +114,17 @@ class SoftDualSolver:
         sw = ws.Sinv @ w
         ws.Sinv = ws.Sinv - np.outer(sw, sw) * (delta / (1.0 + delta * (w @ sw)))
 
-    def _per_slack(self, ks: np.ndarray, values: np.ndarray) -> np.ndarray:
-        """Sum of ``values`` (one per row of ks) over the rows of each slack."""
-        on = self.slack[ks] >= 0
-        return np.bincount(self.slack[ks[on]], weights=values[on], minlength=self.n_slack)
+    def _per_slack(self, sl: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """Sum of ``values`` (one per active row, whose slacks are ``sl``; -1: hard) over the
+        rows of each slack."""
+        on = sl >= 0
+        return np.bincount(sl[on], weights=values[on], minlength=self.n_slack)
 
     def _q(self, ws: _WorkingSet, ks: np.ndarray | None = None) -> np.ndarray:
         """rho - (multipliers of the active rows of each slack): mu_i of a fixed slack, -c s_i
         of a free one (``ks``: ws.ks as an array, when at hand)."""
-        return self.rho - self._per_slack(np.array(ws.ks, dtype=np.intp) if ks is None else ks, ws.mu)
+        ks = np.array(ws.ks, dtype=np.intp) if ks is None else ks
+        return self.rho - self._per_slack(self.slack[ks], ws.mu)
 
     # ------------------------------------------------------------------ iterations
     def _blocking(self, ws: _WorkingSet, sl: np.ndarray, free: np.ndarray, a: np.ndarray, i_p: int,
@@ -135,23 +137,26 @@ class SoftDualSolver:
             ratio = np.divide(ws.mu, a, out=np.full(a.size, np.inf), where=a > 0)
             r_blk = int(np.argmin(ratio))
             t_r = float(ratio[r_blk])
-        on = sl >= 0
-        dq = np.bincount(sl[on], weights=a[on], minlength=self.n_slack)
+        dq = self._per_slack(sl, a)
         if i_p >= 0:
             dq[i_p] -= 1.0
         blocks = (dq < 0) & ~free
         if not blocks.any():
             return t_r, r_blk, np.inf, -1
-        q = self.rho - np.bincount(sl[on], weights=ws.mu[on], minlength=self.n_slack)
+        q = self.rho - self._per_slack(sl, ws.mu)
         if i_p >= 0:
             q[i_p] -= mu_p
         ratio = np.divide(np.maximum(q, 0.0), -dq, out=np.full(self.n_slack, np.inf), where=blocks)
         s_blk = int(np.argmin(ratio))
         return t_r, r_blk, float(ratio[s_blk]), s_blk
 
-    def _set_free(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray, i: int, value: bool) -> None:
+    def _mark_free(self, free: np.ndarray, y0F: np.ndarray, i: int, value: bool) -> None:
+        """Free (or fix) slack i in ``free`` and in the row values y0F (its rows move by rho/c)."""
         free[i] = value
         y0F[self._members[i]] += (self.rho if value else -self.rho) / self.c
+
+    def _set_free(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray, i: int, value: bool) -> None:
+        self._mark_free(free, y0F, i, value)
         self._rank_one(ws, i, 1.0 if value else -1.0)
 
     def _step(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray, p: int, value: float) -> bool:
@@ -261,8 +266,7 @@ class SoftDualSolver:
                 break
             changes += int(bad_rows.sum()) + bad_slacks.size
             for i in bad_slacks:
-                free[i] = True
-                y0F[self._members[i]] += self.rho / self.c
+                self._mark_free(free, y0F, i, True)
             self._rebuild(ws, free, [k for k, bad in zip(ws.ks, bad_rows) if not bad])
         return changes
 
@@ -283,8 +287,7 @@ class SoftDualSolver:
     def _load(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray, W, F) -> int:
         """Start from the rows W (linearly independent) and free slacks F of an earlier answer."""
         for i in np.flatnonzero(F):
-            free[i] = True
-            y0F[self._members[i]] += self.rho / self.c
+            self._mark_free(free, y0F, i, True)
         self._rebuild(ws, free, W)
         return self._restore(ws, free, y0F)
 
