@@ -1,22 +1,26 @@
 """Cost of a controller step that needs the soft re-solve, along a perturbed trajectory.
 
-Scenario 2 (D, MPCzero, the network's [mpc]) runs its closed loop; at every sample the
-same controller (warm caches, as in operation) is also asked two perturbed questions
-whose P^N is infeasible:
+Scenario 2 (D, MPCzero, the network's [mpc]) runs its closed loop; at every sample, after
+the sample's own step, the same controller (warm caches, as in operation) is also asked two
+perturbed questions whose P^N is infeasible:
 
 * ``state``: the sample's state with area (k mod M)'s angle deviation moved to 0.5 rad
   (beyond what the bounded inputs can bring back within the bound 0.1 in N steps);
 * ``load``: the sample's load with area (k mod M)'s load at 1.2 u_max (an infeasible
   equilibrium: status ``infeasible_load``).
 
-Each is answered by the soft re-solve (path ``soft_qp``). Three soft solvers are timed on
-the same questions: ``verified`` (the default: the soft dual active-set solver, warm-started
-from similar earlier answers, DAQP for the first of a kind; KKT-verified), ``daqp`` (the
-verified QP layer alone: laws, DAQP, KKT verification; the default before) and ``clarabel``
-(the interior-point fallback alone). The inputs are compared with Clarabel's (two
-independent solutions of the same soft problem) and with DAQP's.
+Each is answered by the soft re-solve (path ``soft_qp``). Four soft solvers
+(:class:`pnsmpc.qp.soft.SoftQp` methods) are timed on the same questions: ``auto`` (the
+default: DAQP's own soft rows in C, KKT-verified on the soft QP), ``dual`` (the soft dual
+active-set solver in numpy, warm-started from similar earlier answers, CasADi's DAQP plugin
+first when none is; KKT-verified; the default before), ``layer`` (the verified QP layer
+alone: laws, CasADi's DAQP plugin, KKT verification; the default before that) and
+``clarabel`` (the interior-point fallback alone). The inputs are compared with those of the
+other verified methods and with Clarabel's (independent solutions of the same soft problem).
 
-Run: ``python -m experiments.bench_soft [--samples K]``. It prints median / p95 / max step
+The sample's own step comes first so that the controller's one-time costs of its first
+step (building the QP plugin, about 3 ms) fall on a nominal step, not on the soft re-solve
+timed here. Run: ``python -m experiments.bench_soft [--samples K]``. It prints median / p95 / max step
 times in ms: wall (``ControlStep.solve_time``) and the process's CPU time of the step (all
 threads; with ``OPENBLAS_NUM_THREADS=1`` the solver's own cost on a loaded machine).
 Timings depend on the machine's load; say which when quoting them.
@@ -37,7 +41,7 @@ from pnsmpc.mpc.problem import MpcProblem
 __all__ = ["main", "perturbed_steps"]
 
 
-MODES = {"verified": "auto", "daqp": "daqp", "clarabel": "clarabel"}
+MODES = ("auto", "dual", "layer", "clarabel")
 
 
 def _controller(mode: str) -> tuple[CentralizedMpc, object, object]:
@@ -45,17 +49,17 @@ def _controller(mode: str) -> tuple[CentralizedMpc, object, object]:
     model = discretize(continuous_model(net), "D", net.Ts)
     pb = MpcProblem.for_power_network(model.A, model.B, model.L, theta_max=net.theta_max,
                                       u_max=net.u_max, N=net.mpc.N, q_diag=net.mpc.Q, r=net.mpc.R)
-    ctrl = CentralizedMpc(pb, soft_method=MODES[mode])
+    ctrl = CentralizedMpc(pb, soft_method=mode)
     return ctrl, net, model
 
 
 def perturbed_steps(mode: str, samples: int) -> dict[str, dict[str, list]]:
-    """Times [s], statuses and inputs of the perturbed steps, by kind, with the soft solver
-    ``mode`` (a key of :data:`MODES`)."""
+    """Times [s], statuses, paths and inputs of the perturbed steps, by kind, with the soft
+    solver ``mode`` (one of :data:`MODES`)."""
     ctrl, net, model = _controller(mode)
     loads = net.load_profile()[:samples]
     M = net.n_areas
-    out = {kind: {"time": [], "cpu": [], "status": [], "u": [], "soft_verified": []}
+    out = {kind: {"time": [], "cpu": [], "status": [], "u": [], "soft_verified": [], "soft_path": []}
            for kind in ("state", "load")}
     x = np.zeros(model.A.shape[0])
     for k, load in enumerate(loads):
@@ -64,6 +68,7 @@ def perturbed_steps(mode: str, samples: int) -> dict[str, dict[str, list]]:
         xs[4 * a] = 0.5
         ls = load.copy()
         ls[a] = 1.2 * net.u_max[a]
+        u = ctrl.step(x, load).u  # the sample's own step first (see the module docstring)
         for kind, (xq, lq) in (("state", (xs, load)), ("load", (x, ls))):
             cpu = time.process_time()
             st = ctrl.step(xq, lq)
@@ -73,7 +78,7 @@ def perturbed_steps(mode: str, samples: int) -> dict[str, dict[str, list]]:
             rec["status"].append(st.status if st.path == "soft_qp" else f"{st.status} ({st.path})")
             rec["u"].append(st.u)
             rec["soft_verified"].append(bool(st.extras.get("soft_verified", False)))
-        u = ctrl.step(x, load).u
+            rec["soft_path"].append(st.extras.get("soft_path"))
         x = model.A @ x + model.B @ u + model.L @ load
     return out
 
@@ -96,12 +101,13 @@ def main(argv: list[str] | None = None) -> int:
         for mode, res in runs.items():
             rec = res[kind]
             counts = {s: rec["status"].count(s) for s in sorted(set(rec["status"]))}
-            print(_line(f"{kind}/{mode} wall", rec["time"]), counts,
-                  f"verified {sum(rec['soft_verified'])}/{len(rec['soft_verified'])}" if mode != "clarabel" else "")
+            paths = {p: rec["soft_path"].count(p) for p in sorted(set(map(str, rec["soft_path"])))}
+            print(_line(f"{kind}/{mode} wall", rec["time"]), counts, paths,
+                  f"verified {sum(rec['soft_verified'])}/{len(rec['soft_verified'])}")
             print(_line(f"{kind}/{mode} cpu", rec["cpu"]))
         u = {mode: np.array(res[kind]["u"]) for mode, res in runs.items()}
-        print(f"{kind}: max |u_verified - u_clarabel| = {np.abs(u['verified'] - u['clarabel']).max():.2e}"
-              f"  max |u_verified - u_daqp| = {np.abs(u['verified'] - u['daqp']).max():.2e}")
+        print(f"{kind}: max |u_auto - u_M| for M =",
+              ", ".join(f"{mode}: {np.abs(u['auto'] - u[mode]).max():.2e}" for mode in MODES[1:]))
     return 0
 
 

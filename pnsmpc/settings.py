@@ -12,7 +12,7 @@ __all__ = [
     "ACTIVE_MULTIPLIER_TOL", "ACTIVE_SLACK_TOL", "CLARABEL_KTRATIO", "CLARABEL_MAX_ITER",
     "CLARABEL_TOL", "DEFAULT_QP_SOLVER", "LAW_CACHE_SIZE", "MAX_LAW_TRIES", "PD_TOL",
     "PLUGIN_OPTIONS", "POLISH_ACCEPT_TOL", "POLISH_ITERATIONS", "POLISH_TOL", "PSD_TOL",
-    "ROWS_DENSE_BYTES", "SIGN_TOL", "SOFT_CLARABEL_TOL", "SOFT_DUAL_DRIFT_TOL", "SOFT_DUAL_MAX_ROWS",
+    "ROWS_DENSE_BYTES", "SIGN_TOL", "SOFT_CLARABEL_TOL", "SOFT_DAQP_PRIMAL_TOL", "SOFT_DUAL_DRIFT_TOL", "SOFT_DUAL_MAX_ROWS",
     "SOFT_PENALTY", "SOFT_QP_SOLVER", "SOFT_QUADRATIC",
     "SOFT_VERIFIED_MAX_VARIABLES", "SOFT_WARM_SETS", "SOFT_WARM_SIMILARITY",
     "SYMMETRY_ATOL", "SYMMETRY_RTOL",
@@ -76,6 +76,9 @@ SOFT_PENALTY = 1e6
 SOFT_QUADRATIC = 1.0
 #: the plugin of the soft re-solve's verified solver
 SOFT_QP_SOLVER = "daqp"
+#: primal feasibility tolerance of DAQP's own soft rows (:mod:`pnsmpc.qp.soft_daqp`; DAQP's
+#: default 1e-6 left one of 200 scenario-2 answers at a KKT residual of 7e-7 > VERIFY_TOL)
+SOFT_DAQP_PRIMAL_TOL = 1e-10
 
 #: above this many soft variables (z and slacks) the dense laws cost too much: Clarabel
 SOFT_VERIFIED_MAX_VARIABLES = 2000

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from pnsmpc import continuous_model, discretize
+from pnsmpc.control import centralized
 from pnsmpc.control.centralized import CentralizedMpc
 from pnsmpc.mpc.condensed import build_condensed
 from pnsmpc.mpc.problem import MpcProblem
@@ -100,12 +101,16 @@ def test_laws_on_the_index_map_equal_the_dense_laws():
         np.testing.assert_allclose(a.Pc, b.Pc, rtol=0, atol=1e-12)
 
 
-def test_conic_plugin_is_built_at_the_first_qp_solve():
+def test_conic_plugin_is_built_at_the_first_qp_solve(monkeypatch):
     net = synthetic_network(6, "ring_chords", seed=2, Tsim=20)
     mod = discretize(continuous_model(net), "Dss", net.Ts)
     pb = MpcProblem.for_power_network(mod.A, mod.B, mod.L, theta_max=net.theta_max, u_max=net.u_max, N=6)
+    small = CentralizedMpc(pb)  # 96 soft variables: plugin and soft re-solve built at construction
+    assert small.qp_solver._backend is not None and small._soft is not None
+    # above SOFT_VERIFIED_MAX_VARIABLES soft variables (nz + ng + ne) both wait for a need
+    monkeypatch.setattr(centralized, "SOFT_VERIFIED_MAX_VARIABLES", small.qp.nz + small.qp.ng + small.qp.ne - 1)
     ctrl = CentralizedMpc(pb)
-    assert ctrl.qp_solver._backend is None
+    assert ctrl.qp_solver._backend is None and ctrl._soft is None
     x, load = np.zeros(pb.n), np.zeros(pb.p)
     st = ctrl.step(x, load)  # the unconstrained law answers at the equilibrium
     assert (st.status, st.path) == ("optimal", "active_set_map") and ctrl.qp_solver._backend is None

@@ -41,11 +41,12 @@ import numpy as np
 
 from pnsmpc.control.protocol import ControlStep
 from pnsmpc.mpc.condensed import build_condensed
-from pnsmpc.mpc.problem import MpcError, MpcProblem
-from pnsmpc.qp.soft import SoftQp
+from pnsmpc.mpc.problem import MpcError, MpcProblem, SolverNotSupportedError
+from pnsmpc.qp.soft import SOFT_METHODS, SoftQp
 from pnsmpc.qp.socp import EllipsoidSocp
 from pnsmpc.qp.verified import VerifiedQpSolver
-from pnsmpc.settings import DEFAULT_QP_SOLVER, LAW_CACHE_SIZE, MAX_LAW_TRIES, TERMINAL_LEVEL_RTOL, VERIFY_TOL
+from pnsmpc.settings import (DEFAULT_QP_SOLVER, LAW_CACHE_SIZE, MAX_LAW_TRIES, SOFT_VERIFIED_MAX_VARIABLES,
+                             TERMINAL_LEVEL_RTOL, VERIFY_TOL)
 
 __all__ = ["CentralizedMpc", "DEFAULT_SOLVER", "PATHS"]
 
@@ -64,8 +65,14 @@ class CentralizedMpc:
         ``"auto"`` or a ``casadi.conic`` plugin (:data:`pnsmpc.settings.PLUGIN_OPTIONS`).
     cache_size, max_map_tries, tol, solver_options
         Of the :class:`~pnsmpc.qp.verified.VerifiedQpSolver`.
-    soft_method : {"auto", "clarabel"}
+    soft_method : {"auto", "dual", "layer", "clarabel"}
         How the soft re-solve is solved (:class:`pnsmpc.qp.soft.SoftQp`).
+
+    Raises
+    ------
+    MpcError
+        ``problem`` not an MpcProblem; SolverNotSupportedError (a ValueError too) for an
+        unknown ``soft_method``, before any work.
     """
 
     def __init__(self, problem: MpcProblem, solver: str = "auto", *, cache_size: int = LAW_CACHE_SIZE,
@@ -73,6 +80,8 @@ class CentralizedMpc:
                  solver_options: dict | None = None, soft_method: str = "auto"):
         if not isinstance(problem, MpcProblem):
             raise MpcError(f"problem should be an MpcProblem, not {type(problem).__name__}")
+        if soft_method not in SOFT_METHODS:
+            raise SolverNotSupportedError(f"soft_method is {soft_method!r} but should be one of {SOFT_METHODS}")
         self.problem = pb = problem
         self.condensed = build_condensed(problem)
         self.qp = self.condensed.qp
@@ -86,6 +95,11 @@ class CentralizedMpc:
         self._soft: SoftQp | None = None
         self.soft_method = soft_method
         self.tol_verify = float(tol)
+        if self.qp.nz + self.qp.ng + self.qp.ne <= SOFT_VERIFIED_MAX_VARIABLES:
+            # small enough for the verified soft path: the plugin and the soft re-solve are
+            # built now, not in the first step that needs them (4-5 ms on scenario 2)
+            self.qp_solver.backend  # noqa: B018 (the property builds it)
+            self._soft = SoftQp(self.qp, tol=self.tol_verify, method=soft_method)
         self.path_counts: dict[str, int] = {k: 0 for k in PATHS}
         self.status_counts: dict[str, int] = {}
         self._plan: np.ndarray | None = None
@@ -138,7 +152,8 @@ class CentralizedMpc:
         extras = {"reason": reason, "detail": detail}
         if soft.found:
             z, max_slack = soft.z, soft.max_slack
-            extras.update(max_slack=max_slack, soft_verified=soft.verified)
+            extras.update(max_slack=max_slack, soft_verified=soft.verified,
+                          soft_path=soft.solution.path if soft.solution is not None else "clarabel")
             if reason == "solver_failed" and max_slack > self.tol_verify:
                 # the penalty needed slack: P^N is infeasible if even the phase-1 LP needs
                 # slack (whatever the QP solver's own words for it, e.g. DAQP's bare "-1");

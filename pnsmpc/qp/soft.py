@@ -11,16 +11,20 @@ and x(N) = xO are soft; for the ellipsoidal terminal the ellipsoid is dropped (i
 is kept).
 
 The soft problem is itself a ParametricQp in v = (z, s, t) (s: one slack per general
-row, shared by its two sides; t: one per equality). It is solved (method ``"auto"``) by
-:class:`~pnsmpc.qp.soft_dual.SoftDualSolver`, a dual active-set method that keeps the zero
-slacks out of its working set, warm-started from the most similar of the last
+row, shared by its two sides; t: one per equality). Method ``"auto"`` solves it by DAQP's own
+soft rows (:class:`~pnsmpc.qp.soft_daqp.DaqpSoftSolver`: the hard QP's rows priced by the same
+penalty, solved in C, the answer mapped to v and KKT-verified on the soft QP). When that
+answer does not verify, :class:`~pnsmpc.qp.soft_dual.SoftDualSolver` (a dual active-set
+method in numpy that keeps the zero slacks out of its working set) starts from its active
+set. Method ``"dual"`` is that solver alone, warm-started from the most similar of the last
 :data:`pnsmpc.settings.SOFT_WARM_SETS` answers (the one whose rows violated at the
-unconstrained optimum overlap most); its answer is KKT-verified on the soft QP. When it
-fails (or with method ``"daqp"``) a :class:`~pnsmpc.qp.verified.VerifiedQpSolver` (cached
-affine laws, DAQP, KKT verification) solves it, so a soft answer is verified like any other.
-Above :data:`pnsmpc.settings.SOFT_VERIFIED_MAX_VARIABLES` soft variables, or when both
-fail, Clarabel solves it instead (interior point, to its tolerance). The phase-1 LP (least total slack) that certifies infeasibility is solved by
-Clarabel (smaller of its primal and dual objectives).
+unconstrained optimum overlap most), DAQP's CasADi plugin first when none is similar enough.
+When these fail (or with method ``"layer"``) a :class:`~pnsmpc.qp.verified.VerifiedQpSolver`
+(cached affine laws, CasADi's DAQP plugin on v, KKT verification) solves it, so a soft answer
+is verified like any other. Above :data:`pnsmpc.settings.SOFT_VERIFIED_MAX_VARIABLES` soft
+variables, or when all fail, Clarabel solves it instead (interior point, to its tolerance).
+The phase-1 LP (least total slack) that certifies infeasibility is solved by Clarabel
+(smaller of its primal and dual objectives).
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ import scipy.sparse as sp
 from pnsmpc.qp.parametric import ParametricQp, QpDataError
 from pnsmpc.qp.solution import QpSolution
 from pnsmpc.qp.socp import clarabel_settings, clarabel_solve
+from pnsmpc.qp.soft_daqp import DaqpSoftSolver
 from pnsmpc.qp.soft_dual import SoftDualSolver
 from pnsmpc.qp.verified import VerifiedQpSolver
 from pnsmpc.settings import (SOFT_CLARABEL_TOL, SOFT_DUAL_MAX_ROWS, SOFT_PENALTY, SOFT_QP_SOLVER,
@@ -42,7 +47,7 @@ from pnsmpc.settings import (SOFT_CLARABEL_TOL, SOFT_DUAL_MAX_ROWS, SOFT_PENALTY
 
 __all__ = ["SOFT_METHODS", "SoftQp", "SoftSolution", "soften"]
 
-SOFT_METHODS = ("auto", "daqp", "clarabel")
+SOFT_METHODS = ("auto", "dual", "layer", "clarabel")
 
 
 def soften(qp: ParametricQp, rho: float, quadratic: float = 0.0, *, keep_cost: bool = True) -> ParametricQp:
@@ -98,12 +103,14 @@ class SoftQp:
         Exact penalty (:data:`pnsmpc.settings.SOFT_PENALTY`).
     tol : float
         Verification tolerance.
-    method : {"auto", "daqp", "clarabel"}
-        ``"auto"``: the soft dual active-set solver (up to
-        :data:`pnsmpc.settings.SOFT_DUAL_MAX_ROWS` one-sided rows, H positive definite), then
-        the verified layer (DAQP), up to :data:`pnsmpc.settings.SOFT_VERIFIED_MAX_VARIABLES`
-        soft variables (Clarabel when both fail); ``"daqp"``: the verified layer only (then Clarabel); ``"clarabel"``:
-        Clarabel only.
+    method : {"auto", "dual", "layer", "clarabel"}
+        ``"auto"``: DAQP's soft rows (H positive definite), the soft dual active-set solver
+        from its active set when its answer does not verify (up to
+        :data:`pnsmpc.settings.SOFT_DUAL_MAX_ROWS` one-sided rows), then the verified layer;
+        ``"dual"``: the soft dual active-set solver with its own warm starts, then the
+        verified layer; ``"layer"``: the verified layer only. All up to
+        :data:`pnsmpc.settings.SOFT_VERIFIED_MAX_VARIABLES` soft variables, Clarabel above
+        or when they fail; ``"clarabel"``: Clarabel only. See the module docstring.
     """
 
     def __init__(self, qp: ParametricQp, rho: float = SOFT_PENALTY, tol: float = VERIFY_TOL,
@@ -117,13 +124,18 @@ class SoftQp:
         self.soft = soften(qp, self.rho, self.quadratic)
         self.phase1 = soften(qp, 1.0, keep_cost=False)
         self._use_layer = method != "clarabel" and self.soft.nz <= SOFT_VERIFIED_MAX_VARIABLES
-        self._dual = None
-        dual_rows = qp.rows.count + 2 * qp.ne  # the one-sided rows of SoftDualSolver
-        if method == "auto" and self._use_layer and dual_rows <= SOFT_DUAL_MAX_ROWS:
+        self._daqp = None
+        if method == "auto" and self._use_layer:
             try:
-                self._dual = SoftDualSolver(qp, self.soft, self.rho, self.quadratic, tol=tol)
+                self._daqp = DaqpSoftSolver(qp, self.soft, self.rho, self.quadratic, tol=tol)
             except QpDataError:  # H not positive definite: the verified layer alone
-                self._dual = None
+                self._daqp = None
+        dual_rows = qp.rows.count + 2 * qp.ne  # the one-sided rows of SoftDualSolver
+        self._use_dual = (self._use_layer and dual_rows <= SOFT_DUAL_MAX_ROWS
+                          and (method == "dual" or self._daqp is not None))
+        self._dual: SoftDualSolver | None = None  # "auto": built on first need (2-3 ms on scenario 2)
+        if method == "dual":
+            self._dual_solver()
         self._verified: VerifiedQpSolver | None = None  # built on first need
         self._warm: list[tuple[np.ndarray, tuple]] = []  # (rows violated at the start, (W, free)), newest first
         self._clarabel: dict = {}
@@ -133,6 +145,15 @@ class SoftQp:
         if self._verified is not None:
             self._verified.reset()
         self._warm.clear()
+
+    def _dual_solver(self) -> SoftDualSolver | None:
+        """The soft dual active-set solver, built on first need; None without one."""
+        if self._dual is None and self._use_dual:
+            try:
+                self._dual = SoftDualSolver(self.qp, self.soft, self.rho, self.quadratic, tol=self.tol)
+            except QpDataError:  # H not positive definite
+                self._use_dual = False
+        return self._dual
 
     def _layer(self) -> VerifiedQpSolver:
         if self._verified is None:
@@ -180,10 +201,27 @@ class SoftQp:
         b = p.rows.b0 + p.rows.bth @ theta
         return clarabel_solve(solver, P, p.gradient(theta), A, b, cones, settings)
 
+    def _daqp_solve(self, theta: np.ndarray) -> QpSolution:
+        """DAQP's soft rows; when the answer does not verify, the dual solver from its active
+        set, then the verified layer."""
+        sol = self._daqp.solve(theta)
+        if sol.found:
+            return sol
+        dual = self._dual_solver()
+        if dual is not None:
+            warm = dual.working_set_of(sol) if sol.z is not None else None
+            refined = dual.solve(theta, warm)
+            if refined.found:
+                return refined
+        layer = self._layer().solve(theta)
+        return layer if layer.found else sol
+
     def solve(self, theta: np.ndarray) -> SoftSolution:
         """The soft problem at theta: verified when possible, else Clarabel's point."""
         nz = self.qp.nz
-        if self._dual is not None:
+        if self._daqp is not None:
+            sol = self._daqp_solve(theta)
+        elif self._dual is not None:
             sol = self._dual_solve(theta)
         else:
             sol = self._layer().solve(theta) if self._use_layer else None

@@ -12,11 +12,12 @@ QP_STATUSES = ("optimal", "infeasible", "solver_failed")
 """``"optimal"``: KKT-verified to the tolerance; ``"infeasible"``: the plugin says so;
 ``"solver_failed"``: no verified answer."""
 
-QP_PATHS = ("active_set_map", "qp", "qp_unpolished", "dual_active_set")
+QP_PATHS = ("active_set_map", "qp", "qp_unpolished", "daqp_soft", "dual_active_set")
 """``"active_set_map"``: a cached affine law; ``"qp"``: the plugin's active set, polished
 by its affine law (now cached); ``"qp_unpolished"``: the plugin's own point and multipliers,
-which passed the KKT check; ``"dual_active_set"``: the soft QP's own dual active-set solver
-(:class:`pnsmpc.qp.soft_dual.SoftDualSolver`), KKT-checked the same way."""
+which passed the KKT check; ``"daqp_soft"``: the soft QP by DAQP's own soft rows
+(:class:`pnsmpc.qp.soft_daqp.DaqpSoftSolver`), ``"dual_active_set"``: by the soft QP's dual
+active-set solver (:class:`pnsmpc.qp.soft_dual.SoftDualSolver`), both KKT-checked the same way."""
 
 
 @dataclass
