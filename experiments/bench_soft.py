@@ -9,6 +9,8 @@ perturbed questions whose P^N is infeasible:
 * ``load``: the sample's load with area (k mod M)'s load at 1.2 u_max (an infeasible
   equilibrium: status ``infeasible_load``).
 
+With ``--every-area`` each sample asks these two questions for every area (M times as many).
+
 Each is answered by the soft re-solve (path ``soft_qp``). Four soft solvers
 (:class:`pnsmpc.qp.soft.SoftQp` methods) are timed on the same questions: ``auto`` (the
 default: DAQP's own soft rows in C, KKT-verified on the soft QP), ``dual`` (the soft dual
@@ -18,9 +20,9 @@ alone: laws, CasADi's DAQP plugin, KKT verification; the default before that) an
 ``clarabel`` (the interior-point fallback alone). The inputs are compared with those of the
 other verified methods and with Clarabel's (independent solutions of the same soft problem).
 
-The sample's own step comes first so that the controller's one-time costs of its first
-step (building the QP plugin, about 3 ms) fall on a nominal step, not on the soft re-solve
-timed here. Run: ``python -m experiments.bench_soft [--samples K]``. It prints median / p95 / max step
+The controller builds its QP plugin and its soft re-solve at construction (scenario 2 is
+small, :class:`pnsmpc.control.centralized.CentralizedMpc`), so no question pays a one-time
+build. Run: ``python -m experiments.bench_soft [--samples K] [--every-area]``. It prints median / p95 / max step
 times in ms: wall (``ControlStep.solve_time``) and the process's CPU time of the step (all
 threads; with ``OPENBLAS_NUM_THREADS=1`` the solver's own cost on a loaded machine).
 Timings depend on the machine's load; say which when quoting them.
@@ -53,9 +55,10 @@ def _controller(mode: str) -> tuple[CentralizedMpc, object, object]:
     return ctrl, net, model
 
 
-def perturbed_steps(mode: str, samples: int) -> dict[str, dict[str, list]]:
+def perturbed_steps(mode: str, samples: int, every_area: bool = False) -> dict[str, dict[str, list]]:
     """Times [s], statuses, paths and inputs of the perturbed steps, by kind, with the soft
-    solver ``mode`` (one of :data:`MODES`)."""
+    solver ``mode`` (one of :data:`MODES`); the first ``samples`` samples of the load profile,
+    the area k mod M at sample k or (``every_area``) each area."""
     ctrl, net, model = _controller(mode)
     loads = net.load_profile()[:samples]
     M = net.n_areas
@@ -63,13 +66,8 @@ def perturbed_steps(mode: str, samples: int) -> dict[str, dict[str, list]]:
            for kind in ("state", "load")}
     x = np.zeros(model.A.shape[0])
     for k, load in enumerate(loads):
-        a = k % M
-        xs = x.copy()
-        xs[4 * a] = 0.5
-        ls = load.copy()
-        ls[a] = 1.2 * net.u_max[a]
-        u = ctrl.step(x, load).u  # the sample's own step first (see the module docstring)
-        for kind, (xq, lq) in (("state", (xs, load)), ("load", (x, ls))):
+        u = ctrl.step(x, load).u  # the sample's own step
+        for kind, (xq, lq) in _questions(x, load, range(M) if every_area else [k % M], net.u_max):
             cpu = time.process_time()
             st = ctrl.step(xq, lq)
             rec = out[kind]
@@ -83,6 +81,16 @@ def perturbed_steps(mode: str, samples: int) -> dict[str, dict[str, list]]:
     return out
 
 
+def _questions(x: np.ndarray, load: np.ndarray, areas, u_max: np.ndarray):
+    """(kind, (state, load)) of the perturbed questions for ``areas`` (module docstring)."""
+    for a in areas:
+        xs, ls = x.copy(), load.copy()
+        xs[4 * a] = 0.5
+        ls[a] = 1.2 * u_max[a]
+        yield "state", (xs, load)
+        yield "load", (x, ls)
+
+
 def _line(name: str, times: list[float]) -> str:
     t = np.asarray(times) * 1e3
     return (f"{name:24s} n={t.size:4d}  median {np.median(t):7.2f} ms  p95 {np.percentile(t, 95):7.2f} ms"
@@ -91,12 +99,16 @@ def _line(name: str, times: list[float]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--samples", type=int, default=100, help="closed-loop samples (default 100)")
+    parser.add_argument("--samples", type=int, default=100,
+                        help="closed-loop samples, at most the load profile's (default 100)")
+    parser.add_argument("--every-area", action="store_true", help="perturb every area at every sample")
     args = parser.parse_args(argv)
-    if args.samples < 1:
-        print("bench_soft: --samples: expected an integer >= 1", file=sys.stderr)
+    profile = load_scenario(2).load_profile().shape[0]
+    if not 1 <= args.samples <= profile:
+        print(f"bench_soft: --samples: expected an integer in [1, {profile}] (scenario 2's load profile), "
+              f"found {args.samples}", file=sys.stderr)
         return 2
-    runs = {mode: perturbed_steps(mode, args.samples) for mode in MODES}
+    runs = {mode: perturbed_steps(mode, args.samples, args.every_area) for mode in MODES}
     for kind in ("state", "load"):
         for mode, res in runs.items():
             rec = res[kind]
