@@ -78,9 +78,9 @@ def test_stressed_scenario2_statuses_and_inputs_agree():
     rows, _ = _compare(_stressed_scenario2(), 40)
     assert [a for a, *_ in rows] == [b for _, b, *_ in rows]
     assert sum(a == "infeasible" for a, *_ in rows) == 4
-    for r in rows:  # both phase-1 LPs (condensed rows by Clarabel; sparse bounds by HiGHS) need violation
-        if r[0] == "infeasible":
-            assert r[5] > 1e-3 and r[6] > 1e-3
+    for r in rows:  # both certify violation: the condensed rows' bound (soft multipliers), the sparse
+        if r[0] == "infeasible":  # bounds' (dual ray; a weaker bound, down to 9e-4 here)
+            assert r[5] > 1e-3 and r[6] > 100 * VERIFY_TOL
     opt = [r for r in rows if r[0] == "optimal"]
     assert max(r[2] for r in opt) <= 1e-8
     assert sum(r[3] > 0 for r in opt) >= 6  # optimal steps with active bounds
@@ -165,6 +165,47 @@ def test_box_qp_infeasible_and_singular():
     assert qp.solve(np.zeros(2), np.array([1.5])).status == "optimal"
     with pytest.raises(KktFactorError):
         SparseBoxQp(np.eye(2), np.array([[1.0, 1.0], [2.0, 2.0]]), np.zeros(2), np.ones(2))
+
+
+def test_farkas_bound_of_a_small_infeasible_qp():
+    # z1 + z2 + z3 = 3 and z3 = 0 with z1, z2 in [0, 1], z3 free: the least total bound violation
+    # is 1 (HiGHS's LP); the dual ray of the active-set method certifies exactly 1 once its
+    # multipliers are projected onto (C_F)'nu = 0 for the free z3
+    C = np.array([[1.0, 1.0, 1.0], [0.0, 0.0, 1.0]])
+    qp = SparseBoxQp(np.eye(3), C, [0.0, 0.0, -np.inf], [1.0, 1.0, np.inf])
+    d = np.array([3.0, 0.0])
+    res = qp.solve(np.zeros(3), d)
+    assert res.status == "infeasible" and len(res.extras["certificate_nu"]) == 2  # the ray, the last nu
+    bound = max(qp.farkas_bound(s * nu, d) for nu in res.extras["certificate_nu"] for s in (1, -1))
+    assert bound == pytest.approx(1.0, abs=1e-12)
+    assert qp.min_violation(d) == pytest.approx(1.0, abs=1e-9)
+    assert qp.farkas_bound(np.array([-1.0, 1.0]), d) == pytest.approx(1.0, abs=1e-12)  # C'nu = (-1, -1, 0)
+    # (0, 1) is projected onto (C_F)'nu = 0 first: (-1/2, 1/2), the same certificate
+    assert qp.farkas_bound(np.array([0.0, 1.0]), d) == pytest.approx(1.0, abs=1e-12)
+    assert qp.farkas_bound(np.array([1.0, -1.0]), d) == pytest.approx(-3.0, abs=1e-12)  # valid, no proof
+    assert qp.farkas_bound(np.array([1.0, 1.0]), d) == -np.inf  # projected to zero
+    assert qp.farkas_bound(np.array([0.0, 0.0]), d) == -np.inf
+
+
+def test_infeasible_steps_certified_by_the_dual_ray():
+    # 10 areas, one area's angle at 0.5 rad (the bounds 0.1 are out of reach in N steps)
+    net = synthetic_network(10, "ring_chords", seed=1, Tsim=30)
+    _, pb = _problem(net)
+    ctrl = SparseMpc(pb)
+    load = net.load_profile()[0]
+    rng = np.random.default_rng(5)
+    for area in range(3):
+        x = np.zeros(pb.n)
+        x[4 * area] = 0.5
+        st = ctrl.step(x, load)
+        assert st.status == "infeasible" and st.extras["detail"].endswith("(certified by the dual ray)")
+        d = ctrl._D_x @ x + ctrl._D_l @ load
+        lp = ctrl.qp.min_violation(d)
+        assert 1e-3 < st.extras["min_violation"] <= lp + 1e-9  # a lower bound of the LP optimum
+        # weak duality for any multipliers: never above the LP's optimum
+        for _ in range(20):
+            value = ctrl.qp.farkas_bound(rng.standard_normal(pb.N * pb.n), d)
+            assert np.isfinite(value) and value <= lp + 1e-9
 
 
 def test_unreachable_terminal_refused_at_build():

@@ -34,8 +34,10 @@ and is ``"optimal"`` only when the worst residual is at most the verification to
 
 Statuses (u is always within the input bounds): ``"optimal"``; ``"infeasible_load"``
 (uO or xO outside the bounds) and ``"infeasible"`` (the dual active-set method stopped
-without an optimum and a phase-1 LP, least total bound violation by HiGHS, needs
-violation: P^N has no feasible point); ``"solver_failed"`` (no verified answer, incl. a QP
+without an optimum and the least total bound violation of the phase-1 LP is certified
+positive: by weak duality from the method's dual ray, :meth:`SparseBoxQp.farkas_bound
+<pnsmpc.control.sparse_qp.SparseBoxQp.farkas_bound>`, else by the LP itself (HiGHS):
+P^N has no feasible point; ``extras["min_violation"]`` is that certified lower bound); ``"solver_failed"`` (no verified answer, incl. a QP
 optimum outside the terminal ellipsoid, see below). When not optimal, u is the previous
 plan shifted (path ``shifted_plan``) or else uO clipped to the bounds (path
 ``clipped_equilibrium``); ``extras["reason"]`` says why.
@@ -248,12 +250,18 @@ class SparseMpc:
         self._warm = res.active if ok else None
         info = {"kkt": res.kkt, "iterations": res.iterations, "active_bounds": len(res.active)}
         if not ok:
-            # "infeasible" only when the phase-1 LP needs violation (the dual method's own
-            # proof rests on a dependence tolerance); otherwise the step stays solver_failed
-            info["min_violation"] = self.qp.min_violation(d)
+            # "infeasible" only when a certified lower bound of the phase-1 LP (least total bound
+            # violation) is positive: first weak duality from the method's dual ray or last
+            # multipliers (one sparse solve), else the LP itself (seconds at 100 areas); the
+            # dual method's own proof rests on a dependence tolerance. Otherwise solver_failed.
+            bound = max((self.qp.farkas_bound(sign * nu, d) for nu in res.extras.get("certificate_nu", ())
+                         for sign in (1.0, -1.0)), default=-np.inf)
+            how = "certified by the dual ray" if bound > self.tol else "phase-1 LP"
+            info["min_violation"] = bound if bound > self.tol else self.qp.min_violation(d)
             infeasible = self.tol < info["min_violation"] < np.inf
             info["reason"] = "infeasible" if infeasible else "solver_failed"
-            info["detail"] = f"dual active set: {res.status}; phase-1 LP least violation {info['min_violation']:.2e}"
+            info["detail"] = (f"dual active set: {res.status}; least total bound violation >= "
+                              f"{info['min_violation']:.2e} ({how})")
         return ok, res.z, info
 
     def _solve_plugin(self, g, d):

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import qdldl
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 from scipy.optimize import linprog
 
 from pnsmpc.errors import PnsmpcError
@@ -188,6 +189,7 @@ class SparseBoxQp:
         n = self.kkt_matrix.n
         self._cache_size = max(64, min(1024, 2**26 // n)) if column_cache is None else int(column_cache)
         self._mu_limit = DIVERGENCE
+        self._free: tuple | None = None  # (unbounded entries, C on them, LU of its normal matrix): farkas_bound
 
     # ------------------------------------------------------------------ columns
     def _column(self, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -228,8 +230,15 @@ class SparseBoxQp:
         if status == "optimal" and not kkt <= self.tol:
             status = "inaccurate"
         active = tuple((int(self.bounded[k]), int(ws.side[k])) for k in ws.ks)
+        extras = {}
+        if status != "optimal":  # equality multipliers that may prove infeasibility (farkas_bound)
+            extras["certificate_nu"] = [nu]
+            if ws.ray is not None:
+                ks, dmu = ws.ray
+                dy = -sum(dm * self._column(k)[0] for k, dm in zip(ks, dmu))
+                extras["certificate_nu"].insert(0, dy[self.nz:])
         return BoxQpSolution(z=z, nu=nu, mu=mu_full, active=active, status=status, kkt=kkt,
-                             iterations=its + its2, solve_time=time.perf_counter() - t0)
+                             iterations=its + its2, solve_time=time.perf_counter() - t0, extras=extras)
 
     def _start(self, ws: "_WorkingSet", warm, y0b) -> int:
         """Load the warm working set, then drop the most wrong-signed multiplier until none is."""
@@ -289,7 +298,8 @@ class SparseBoxQp:
                 t_i = np.where(sg < 0, ws.side[ws.ks] * ws.mu / -sg, np.inf)
             blk = int(np.argmin(t_i)) if ws.ks else -1
             t = min(step_len, t_i[blk]) if ws.ks else step_len
-            if not np.isfinite(t):
+            if not np.isfinite(t):  # no multiplier blocks the dual ray: keep it (a Farkas certificate)
+                ws.ray = (list(ws.ks) + [p], np.append(dmu_W, dmu_p))
                 return its, False
             ws.mu = ws.mu + t * dmu_W
             mu_p += t * dmu_p
@@ -301,6 +311,40 @@ class SparseBoxQp:
             ws.append(p, s_p, bound, col_p, mu_p, a, sigma)
             return its, True
 
+
+    def farkas_bound(self, nu: np.ndarray, d) -> float:
+        """A lower bound of :meth:`min_violation` from equality multipliers ``nu`` (weak duality).
+
+        The phase-1 LP's dual: any nu with ``(C'nu)_j = 0`` on the unbounded entries j and
+        ``c = C'nu`` of the right sign on the one-sided ones gives, scaled to max|c| = 1, the
+        value ``-nu'd - max over the box of (-c)'z``: every z with C z = d needs at least that much
+        bound violation. ``nu`` is first projected onto ``(C_F)'nu = 0`` (F: the unbounded
+        entries; one sparse factorization of C_F'C_F, made at the first call), so a dual ray of the
+        active-set method (``extras["certificate_nu"]`` of an unsolved :meth:`solve`) gives a
+        certificate in one sparse solve where the LP takes seconds at 100 areas. -inf when nu
+        gives none (a wrong sign, or a residual on F above 1e-12 of max|c| after the projection).
+        """
+        nu = np.asarray(nu, dtype=float)
+        if self._free is None:
+            free = np.flatnonzero(~(np.isfinite(self.lb) | np.isfinite(self.ub)))
+            CF = self.C[:, free].tocsc()
+            self._free = (free, CF, spla.splu(sp.csc_matrix(CF.T @ CF)) if free.size else None)
+        free, CF, lu = self._free
+        if lu is not None:
+            for _ in range(2):  # one projection and one refinement
+                nu = nu - CF @ lu.solve(CF.T @ nu)
+        c = self._CT @ nu
+        scale = float(np.abs(c).max(initial=0.0))
+        if not scale > 0.0 or np.abs(c[free]).max(initial=0.0) > 1e-12 * scale:
+            return -np.inf
+        c, nu = c / scale, nu / scale
+        c[free] = 0.0  # below 1e-12 (rounding): these entries carry no multiplier
+        # alpha = max(-c, 0) on upper bounds, beta = max(c, 0) on lower ones (alpha - beta = -c)
+        if np.any((c < 0) & ~np.isfinite(self.ub)) or np.any((c > 0) & ~np.isfinite(self.lb)):
+            return -np.inf
+        upper = np.where(c < 0, -c * np.where(np.isfinite(self.ub), self.ub, 0.0), 0.0)
+        lower = np.where(c > 0, c * np.where(np.isfinite(self.lb), self.lb, 0.0), 0.0)
+        return float(-nu @ np.asarray(d, dtype=float) - upper.sum() + lower.sum())
 
     def min_violation(self, d) -> float:
         """Least total bound violation ``min sum(p + q)`` over ``C z = d``, ``lb - q <= z <= ub + p``.
@@ -361,6 +405,7 @@ class _WorkingSet:
         self.Yb = np.zeros((nb, 0))
         self.Sinv = np.zeros((0, 0))
         self.mu = np.zeros(0)
+        self.ray: tuple[list[int], np.ndarray] | None = None  # (positions, multiplier direction) of a dual ray
 
     def probe(self, k: int, col: np.ndarray) -> tuple[np.ndarray, float]:
         """(a, sigma): S_W^-1 s and the Schur pivot of adding bounded position k."""
