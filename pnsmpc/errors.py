@@ -45,6 +45,14 @@ class NetworkFileError(NetworkError):
         self.args = (f"{self.path}: {self}",)
 
 
+class MpcError(PnsmpcError):
+    """Base class of the MPC errors (:mod:`pnsmpc.mpc.problem` adds the problem and input errors)."""
+
+
+class SolverNotSupportedError(MpcError, ValueError):
+    """A QP solver name (or soft re-solve method) that the controller does not accept."""
+
+
 class ResultFileError(PnsmpcError, ValueError):
     """A results file (``dataSim.mat``) is missing a variable or has the wrong shape."""
 

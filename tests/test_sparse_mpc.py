@@ -15,7 +15,7 @@ import pytest
 from pnsmpc import continuous_model, discretize, load_scenario
 from pnsmpc.control.centralized import CentralizedMpc
 from pnsmpc.control.sparse import SparseMpc, choose_formulation
-from pnsmpc.control.sparse_qp import KktFactorError, SparseBoxQp
+from pnsmpc.qp.sparse_box import KktFactorError, SparseBoxQp
 from pnsmpc.io.native import native_stdout_silenced
 from pnsmpc.mpc.problem import MpcError, MpcProblem, SolverNotSupportedError
 from pnsmpc.network.synthetic import synthetic_network

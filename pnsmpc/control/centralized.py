@@ -43,7 +43,7 @@ from pnsmpc.control.protocol import ControlStep
 from pnsmpc.mpc.condensed import build_condensed
 from pnsmpc.mpc.problem import MpcError, MpcProblem, SolverNotSupportedError
 from pnsmpc.qp.soft import SOFT_METHODS, SoftQp
-from pnsmpc.qp.socp import EllipsoidSocp
+from pnsmpc.mpc.socp import EllipsoidSocp
 from pnsmpc.qp.verified import VerifiedQpSolver
 from pnsmpc.settings import (DEFAULT_QP_SOLVER, LAW_CACHE_SIZE, MAX_LAW_TRIES, SOFT_VERIFIED_MAX_VARIABLES,
                              TERMINAL_LEVEL_RTOL, VERIFY_TOL)

@@ -20,7 +20,7 @@ tie-line graph), and the KKT matrix ``[[H, C'], [C, 0]]`` does not depend on
 
 Solvers (``solver=``):
 
-* ``"schur"`` (default): :class:`pnsmpc.control.sparse_qp.SparseBoxQp`, a dual
+* ``"schur"`` (default): :class:`pnsmpc.qp.sparse_box.SparseBoxQp`, a dual
   active-set method on one sparse LDL' factorization of that KKT matrix (made when the
   controller is built), working-set changes by Schur complement, warm-started from the
   previous step's active set. Per step: one sparse solve plus one per new active bound.
@@ -28,7 +28,7 @@ Solvers (``solver=``):
   ``"proxqp"``, ``"qpoases"`` (sparse mode).
 
 Every step's answer is verified on the QP data (stationarity, equalities, bounds,
-multiplier signs and complementarity; :func:`pnsmpc.control.sparse_qp.box_qp_kkt_residual`)
+multiplier signs and complementarity; :func:`pnsmpc.qp.sparse_box.box_qp_kkt_residual`)
 and is ``"optimal"`` only when the worst residual is at most the verification tolerance
 (:data:`pnsmpc.settings.VERIFY_TOL`), for every solver.
 
@@ -36,7 +36,7 @@ Statuses (u is always within the input bounds): ``"optimal"``; ``"infeasible_loa
 (uO or xO outside the bounds) and ``"infeasible"`` (the dual active-set method stopped
 without an optimum and the least total bound violation of the phase-1 LP is certified
 positive: by weak duality from the method's dual ray, :meth:`SparseBoxQp.farkas_bound
-<pnsmpc.control.sparse_qp.SparseBoxQp.farkas_bound>`, else by the LP itself (HiGHS):
+<pnsmpc.qp.sparse_box.SparseBoxQp.farkas_bound>`, else by the LP itself (HiGHS):
 P^N has no feasible point; ``extras["min_violation"]`` is that certified lower bound); ``"solver_failed"`` (no verified answer, incl. a QP
 optimum outside the terminal ellipsoid, see below). When not optimal, u is the previous
 plan shifted (path ``shifted_plan``) or else uO clipped to the bounds (path
@@ -58,7 +58,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from pnsmpc.control.protocol import ControlStep
-from pnsmpc.control.sparse_qp import SparseBoxQp, box_qp_kkt_residual
+from pnsmpc.qp.sparse_box import SparseBoxQp, box_qp_kkt_residual
 from pnsmpc.mpc.problem import MpcError, MpcProblem, MpcProblemError, SolverNotSupportedError
 from pnsmpc.settings import TERMINAL_LEVEL_RTOL, VERIFY_TOL
 
@@ -191,7 +191,7 @@ class SparseMpc:
     ----------
     problem : MpcProblem
     solver : {"schur", "osqp", "qrqp", "proxqp", "qpoases"}
-        ``"schur"``: :class:`pnsmpc.control.sparse_qp.SparseBoxQp`; otherwise the
+        ``"schur"``: :class:`pnsmpc.qp.sparse_box.SparseBoxQp`; otherwise the
         ``casadi.conic`` plugin of that name.
     solver_options : dict, optional
         Overrides of the plugin's options (plugins only).

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pnsmpc.errors import PnsmpcError
+from pnsmpc.errors import MpcError, SolverNotSupportedError
 from pnsmpc.settings import PD_TOL, PSD_TOL, SYMMETRY_ATOL, SYMMETRY_RTOL
 
 __all__ = ["MpcError", "MpcInputError", "MpcProblem", "MpcProblemError", "SolverNotSupportedError",
@@ -47,20 +47,12 @@ __all__ = ["MpcError", "MpcInputError", "MpcProblem", "MpcProblemError", "Solver
 TERMINALS = ("zero", "ellipsoid")
 
 
-class MpcError(PnsmpcError):
-    """Base class of the MPC errors."""
-
-
 class MpcProblemError(MpcError, ValueError):
     """An inconsistent MPC problem definition (shapes, signs, values)."""
 
 
 class MpcInputError(MpcError, ValueError):
     """A controller step called with x, load or w of the wrong shape or not finite."""
-
-
-class SolverNotSupportedError(MpcError, ValueError):
-    """A QP solver name that the controller does not accept."""
 
 
 def _matrix(name: str, value, shape: tuple[int, int]) -> np.ndarray:

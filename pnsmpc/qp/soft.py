@@ -37,7 +37,7 @@ import scipy.sparse as sp
 
 from pnsmpc.qp.parametric import ParametricQp, QpDataError
 from pnsmpc.qp.solution import QpSolution
-from pnsmpc.qp.socp import clarabel_settings, clarabel_solve
+from pnsmpc.qp.clarabel_solver import clarabel_settings, clarabel_solve
 from pnsmpc.qp.soft_daqp import DaqpSoftSolver
 from pnsmpc.qp.soft_dual import SoftDualSolver
 from pnsmpc.qp.verified import VerifiedQpSolver

@@ -24,7 +24,7 @@ M_F, applied to the Schur complement's inverse by Sherman-Morrison. Each step ad
 violated constraint (a row, or the bound of a free slack that went negative) along the dual
 path; a row whose multiplier reaches zero is dropped, a fixed slack whose mu_i reaches zero
 is freed. The Schur complement updates by bordering are those of the sparse MPC's solver
-(:class:`pnsmpc.control.sparse_qp._WorkingSet`).
+(:class:`pnsmpc.qp.sparse_box.SchurWorkingSet`).
 
 The final working set's multipliers are recomputed from scratch with one refinement step,
 mapped to v = (z, s, t) and CasADi's convention of the soft QP, and verified by its
@@ -40,7 +40,7 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.linalg import lapack
 
-from pnsmpc.control.sparse_qp import DEPENDENCE_TOL, FEASIBILITY_TOL, _WorkingSet
+from pnsmpc.qp.sparse_box import DEPENDENCE_TOL, FEASIBILITY_TOL, SchurWorkingSet
 from pnsmpc.qp.parametric import ParametricQp, QpDataError
 from pnsmpc.qp.solution import QpSolution
 from pnsmpc.settings import ACTIVE_MULTIPLIER_TOL, SOFT_DUAL_DRIFT_TOL, VERIFY_TOL
@@ -97,7 +97,7 @@ class SoftDualSolver:
             col[self._members[i]] += 1.0 / self.c
         return col
 
-    def _rank_one(self, ws: _WorkingSet, i: int, sign: float) -> None:
+    def _rank_one(self, ws: SchurWorkingSet, i: int, sign: float) -> None:
         """Free (sign +1) or fix (sign -1) slack i: M_F += sign/c u_i u_i' in the columns of
         ws and in the inverse of its Schur complement."""
         rows = self._members[i]
@@ -120,14 +120,14 @@ class SoftDualSolver:
         on = sl >= 0
         return np.bincount(sl[on], weights=values[on], minlength=self.n_slack)
 
-    def _q(self, ws: _WorkingSet, ks: np.ndarray | None = None) -> np.ndarray:
+    def _q(self, ws: SchurWorkingSet, ks: np.ndarray | None = None) -> np.ndarray:
         """rho - (multipliers of the active rows of each slack): mu_i of a fixed slack, -c s_i
         of a free one (``ks``: ws.ks as an array, when at hand)."""
         ks = np.array(ws.ks, dtype=np.intp) if ks is None else ks
         return self.rho - self._per_slack(self.slack[ks], ws.mu)
 
     # ------------------------------------------------------------------ iterations
-    def _blocking(self, ws: _WorkingSet, sl: np.ndarray, free: np.ndarray, a: np.ndarray, i_p: int,
+    def _blocking(self, ws: SchurWorkingSet, sl: np.ndarray, free: np.ndarray, a: np.ndarray, i_p: int,
                   mu_p: float):
         """Step lengths to the first active row whose multiplier reaches 0 (multipliers move by
         -a per unit step) and to the first fixed slack whose mu_i reaches 0: (t, row position,
@@ -155,11 +155,11 @@ class SoftDualSolver:
         free[i] = value
         y0F[self._members[i]] += (self.rho if value else -self.rho) / self.c
 
-    def _set_free(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray, i: int, value: bool) -> None:
+    def _set_free(self, ws: SchurWorkingSet, free: np.ndarray, y0F: np.ndarray, i: int, value: bool) -> None:
         self._mark_free(free, y0F, i, value)
         self._rank_one(ws, i, 1.0 if value else -1.0)
 
-    def _step(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray, p: int, value: float) -> bool:
+    def _step(self, ws: SchurWorkingSet, free: np.ndarray, y0F: np.ndarray, p: int, value: float) -> bool:
         """Add constraint p (a row k >= 0, or the bound of free slack ~p) along the dual path."""
         if not self._inverse(ws):
             return False
@@ -198,7 +198,7 @@ class SoftDualSolver:
                 self._set_free(ws, free, y0F, i_p, False)
                 return True
 
-    def _most_violated(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray) -> tuple[int, float, float]:
+    def _most_violated(self, ws: SchurWorkingSet, free: np.ndarray, y0F: np.ndarray) -> tuple[int, float, float]:
         """(constraint, violation, drift): a row k >= 0 (value > 0) or ~i for a free slack
         i < 0; drift is the largest |value| of the active rows (zero in exact arithmetic)."""
         ks = np.array(ws.ks, dtype=np.intp)
@@ -214,13 +214,13 @@ class SoftDualSolver:
         return k, float(y[k]), drift
 
     @staticmethod
-    def _factor(ws: _WorkingSet):
+    def _factor(ws: SchurWorkingSet):
         """Cholesky factor of the Schur complement S_W (LAPACK), or None when not positive definite."""
         S = ws.Yb[ws.ks, :]
         c, info = lapack.dpotrf(0.5 * (S + S.T), lower=1)
         return (c, S) if info == 0 else None
 
-    def _refresh(self, ws: _WorkingSet, y0F: np.ndarray) -> bool:
+    def _refresh(self, ws: SchurWorkingSet, y0F: np.ndarray) -> bool:
         """The multipliers mu = S_W^-1 y0F_W from scratch (Cholesky solve, one refinement
         step: the updated inverse alone leaves residuals ~cond(S) eps |mu|); the inverse is
         formed only when a step needs it (:meth:`_inverse`). False when S_W is not positive
@@ -235,7 +235,7 @@ class SoftDualSolver:
         ws.Sinv = None
         return True
 
-    def _inverse(self, ws: _WorkingSet) -> bool:
+    def _inverse(self, ws: SchurWorkingSet) -> bool:
         """Form S_W^-1 (for the bordering updates of the steps) if it is not there."""
         if ws.Sinv is not None or not ws.ks:
             if not ws.ks:
@@ -252,7 +252,7 @@ class SoftDualSolver:
         ws.Sinv = Linv.T @ Linv
         return True
 
-    def _restore(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray) -> int:
+    def _restore(self, ws: SchurWorkingSet, free: np.ndarray, y0F: np.ndarray) -> int:
         """Multipliers of ws afresh, then dual feasibility: drop every row with a negative
         multiplier and free every fixed slack with a negative mu_i, rebuild, until none is
         negative. Returns the number of changes."""
@@ -270,7 +270,7 @@ class SoftDualSolver:
             self._rebuild(ws, free, [k for k, bad in zip(ws.ks, bad_rows) if not bad])
         return changes
 
-    def _rebuild(self, ws: _WorkingSet, free: np.ndarray, W) -> None:
+    def _rebuild(self, ws: SchurWorkingSet, free: np.ndarray, W) -> None:
         """ws holding the rows W (its columns for the free slacks ``free``; no inverse yet)."""
         ws.side[ws.ks] = 0
         ws.ks = [int(k) for k in W]
@@ -284,7 +284,7 @@ class SoftDualSolver:
             ws.Yb[:, on] += (self.slack[:, None] == sl[None, on]) / self.c
         ws.Sinv, ws.mu = None, np.zeros(idx.size)
 
-    def _load(self, ws: _WorkingSet, free: np.ndarray, y0F: np.ndarray, W, F) -> int:
+    def _load(self, ws: SchurWorkingSet, free: np.ndarray, y0F: np.ndarray, W, F) -> int:
         """Start from the rows W (linearly independent) and free slacks F of an earlier answer."""
         for i in np.flatnonzero(F):
             self._mark_free(free, y0F, i, True)
@@ -317,13 +317,13 @@ class SoftDualSolver:
         theta1 = np.append(theta, 1.0)
         y0F = self._Y0 @ theta1  # row values at the unconstrained z, all slacks fixed
         free = np.zeros(self.n_slack, dtype=bool)
-        ws = _WorkingSet(self.n_rows)
+        ws = SchurWorkingSet(self.n_rows)
         its, fresh = 0, warm is not None
         if warm is not None:
             its = self._load(ws, free, y0F, *warm)
             if its < 0:  # dependent warm rows: a cold start
                 its, fresh, free[:], y0F = 0, False, False, self._Y0 @ theta1
-                ws = _WorkingSet(self.n_rows)
+                ws = SchurWorkingSet(self.n_rows)
         status = "max_iterations"
         drift_tol = SOFT_DUAL_DRIFT_TOL * max(1.0, float(np.abs(y0F).max()))
         while its < self.max_iterations:

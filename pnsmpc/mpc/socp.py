@@ -24,10 +24,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from pnsmpc.mpc.condensed import CondensedQp
-from pnsmpc.settings import (CLARABEL_KTRATIO, CLARABEL_MAX_ITER, CLARABEL_TOL, POLISH_ACCEPT_TOL,
-                             POLISH_ITERATIONS, POLISH_TOL, SIGN_TOL, TIGHT_SLACK_TOL)
+from pnsmpc.qp.clarabel_solver import clarabel_settings, clarabel_solve
+from pnsmpc.settings import POLISH_ACCEPT_TOL, POLISH_ITERATIONS, POLISH_TOL, SIGN_TOL, TIGHT_SLACK_TOL
 
-__all__ = ["EllipsoidSocp", "SocpResult", "clarabel_settings", "clarabel_solve"]
+__all__ = ["EllipsoidSocp", "SocpResult"]
 
 
 @dataclass
@@ -43,29 +43,6 @@ class SocpResult:
     lam: np.ndarray | None = None
     mu: float = 0.0
     residual: float = np.inf
-
-
-def clarabel_settings(tol: float = CLARABEL_TOL, max_iter: int = CLARABEL_MAX_ITER):
-    """Clarabel settings of pnsmpc: quiet, gap and feasibility tolerance ``tol``, no presolve
-    (keeps the data updatable)."""
-    st = clarabel.DefaultSettings()
-    st.verbose = False
-    st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = tol
-    st.tol_ktratio = CLARABEL_KTRATIO
-    st.max_iter = max_iter
-    st.presolve_enable = False
-    return st
-
-
-def clarabel_solve(solver, P, q, A, b, cones, settings):
-    """Update ``solver`` (built once on the same P, A, cones) with q, b and solve; when that
-    does not end ``Solved`` (the reused setup may scale badly), solve once more from a
-    fresh setup. Returns Clarabel's solution object."""
-    solver.update(q=q, b=b)
-    sol = solver.solve()
-    if sol.status != clarabel.SolverStatus.Solved:
-        sol = clarabel.DefaultSolver(P, q, A, b, cones, settings).solve()
-    return sol
 
 
 class EllipsoidSocp:

@@ -42,7 +42,8 @@ from scipy.optimize import linprog
 from pnsmpc.errors import PnsmpcError
 from pnsmpc.settings import VERIFY_TOL
 
-__all__ = ["BoxQpDataError", "BoxQpSolution", "KktFactorError", "SparseBoxQp", "box_qp_kkt_residual"]
+__all__ = ["BoxQpDataError", "BoxQpSolution", "KktFactorError", "SchurWorkingSet", "SparseBoxQp",
+           "box_qp_kkt_residual"]
 
 #: relative regularization of the LDL' factorization (removed by iterative refinement):
 #: 1e-12 max|K0| leaves a first residual ~1e-4 that two refinements bring to rounding level
@@ -215,7 +216,7 @@ class SparseBoxQp:
         y0, _ = self.kkt_matrix.solve(np.concatenate((-g, d)))
         y0b = y0[self.bounded]
         self._mu_limit = DIVERGENCE * max(1.0, float(np.abs(g).max(initial=0.0)))
-        ws = _WorkingSet(self.bounded.size)
+        ws = SchurWorkingSet(self.bounded.size)
         its = self._start(ws, warm, y0b)
         status, its2 = self._dual_loop(ws, y0b)
         if ws.ks:
@@ -240,7 +241,7 @@ class SparseBoxQp:
         return BoxQpSolution(z=z, nu=nu, mu=mu_full, active=active, status=status, kkt=kkt,
                              iterations=its + its2, solve_time=time.perf_counter() - t0, extras=extras)
 
-    def _start(self, ws: "_WorkingSet", warm, y0b) -> int:
+    def _start(self, ws: SchurWorkingSet, warm, y0b) -> int:
         """Load the warm working set, then drop the most wrong-signed multiplier until none is."""
         for j, s in warm:
             k = self._pos.get(int(j))
@@ -262,7 +263,7 @@ class SparseBoxQp:
             its += 1
         return its
 
-    def _dual_loop(self, ws: "_WorkingSet", y0b) -> tuple[str, int]:
+    def _dual_loop(self, ws: SchurWorkingSet, y0b) -> tuple[str, int]:
         """Goldfarb-Idnani iterations on ws; returns (status, iterations)."""
         its = 0
         while its < self.max_iterations:
@@ -279,7 +280,7 @@ class SparseBoxQp:
                 return "diverged", its
         return "max_iterations", its
 
-    def _add(self, ws: "_WorkingSet", p: int, s_p: int, value: float, its: int) -> tuple[int, bool]:
+    def _add(self, ws: SchurWorkingSet, p: int, s_p: int, value: float, its: int) -> tuple[int, bool]:
         """Move bound p from its current value to its bound along the dual path."""
         bound = self._ub_b[p] if s_p > 0 else self._lb_b[p]
         col_p = self._column(p)[1]
@@ -394,8 +395,8 @@ def box_qp_kkt_residual(H, C, lb, ub, z, nu, mu, g, d, *, CT=None) -> float:
     return float(worst) if np.isfinite(worst) else float("inf")
 
 
-class _WorkingSet:
-    """Active bounds (bounded positions ks), their columns Yb = (K0^-1 E_W) at the bounded
+class SchurWorkingSet:
+    """The working set of a dual active-set method (here and in :mod:`pnsmpc.qp.soft_dual`). Active bounds (bounded positions ks), their columns Yb = (K0^-1 E_W) at the bounded
     rows, the inverse of the Schur complement S_W = Yb[ks] (updated by bordering), multipliers."""
 
     def __init__(self, nb: int) -> None:
