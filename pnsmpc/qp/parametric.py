@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+import scipy.linalg as sla
 
 from pnsmpc.errors import PnsmpcError
 from pnsmpc.settings import ROWS_DENSE_BYTES
@@ -280,6 +281,14 @@ class ParametricQp:
     def check_theta(self, theta) -> np.ndarray:
         """theta as a float vector of size nth, finite (QpDataError otherwise)."""
         return _array("theta", theta, (self.nth,))
+
+    def cholesky(self) -> tuple[np.ndarray, bool]:
+        """``scipy.linalg.cho_factor`` of H (lower); :class:`QpDataError` when H is not
+        positive definite."""
+        try:
+            return sla.cho_factor(self.H, lower=True, check_finite=False)
+        except np.linalg.LinAlgError as exc:
+            raise QpDataError(f"H ({self.nz} x {self.nz}) should be positive definite: {exc}") from exc
 
     def gradient(self, theta: np.ndarray) -> np.ndarray:
         """Linear term F theta + f."""

@@ -25,7 +25,6 @@ import time
 
 import daqp
 import numpy as np
-import scipy.linalg as sla
 
 from pnsmpc.qp.parametric import ParametricQp, QpDataError
 from pnsmpc.qp.solution import QpSolution
@@ -59,10 +58,7 @@ class DaqpSoftSolver:
                  tol: float = VERIFY_TOL) -> None:
         if not quadratic > 0:
             raise QpDataError(f"quadratic is {quadratic} but should be > 0")
-        try:
-            sla.cho_factor(qp.H, lower=True, check_finite=False)
-        except np.linalg.LinAlgError as exc:
-            raise QpDataError(f"H ({qp.nz} x {qp.nz}) should be positive definite: {exc}") from exc
+        qp.cholesky()  # QpDataError unless H is positive definite (DAQP runs with eps_prox 0)
         self.qp, self.soft, self.tol = qp, soft, float(tol)
         self.rho, self.c = float(rho), float(quadratic)
         nz, nrows = qp.nz, qp.ng + qp.ne

@@ -69,10 +69,7 @@ class SoftDualSolver:
                  tol: float = VERIFY_TOL, max_iterations: int | None = None) -> None:
         if not quadratic > 0:
             raise QpDataError(f"quadratic is {quadratic} but should be > 0")
-        try:
-            chol = sla.cho_factor(qp.H, lower=True, check_finite=False)
-        except np.linalg.LinAlgError as exc:
-            raise QpDataError(f"H ({qp.nz} x {qp.nz}) should be positive definite: {exc}") from exc
+        chol = qp.cholesky()
         self.qp, self.soft, self.tol = qp, soft, float(tol)
         self.rho, self.c = float(rho), float(quadratic)
         A, b0, bth, self.slack, self._n_hard, self._bound_var, self._bound_sign = _soft_rows(qp)
