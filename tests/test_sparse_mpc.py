@@ -15,10 +15,12 @@ import pytest
 from pnsmpc import continuous_model, discretize, load_scenario
 from pnsmpc.control.centralized import CentralizedMpc
 from pnsmpc.control.sparse import SparseMpc, choose_formulation
+from pnsmpc.control.sparse_soft import SparseSoftQp
 from pnsmpc.qp.sparse_box import KktFactorError, SparseBoxQp
 from pnsmpc.io.native import native_stdout_silenced
 from pnsmpc.mpc.problem import MpcError, MpcProblem, SolverNotSupportedError
 from pnsmpc.network.synthetic import synthetic_network
+from pnsmpc.qp.soft import SoftSolution
 from pnsmpc.settings import VERIFY_TOL
 
 
@@ -206,6 +208,49 @@ def test_infeasible_steps_certified_by_the_dual_ray():
         for _ in range(20):
             value = ctrl.qp.farkas_bound(rng.standard_normal(pb.N * pb.n), d)
             assert np.isfinite(value) and value <= lp + 1e-9
+
+
+def test_soft_re_solve_equals_the_condensed_one():
+    # scenario 2 (Dss): an angle at 0.5 rad (P^N infeasible) or a load at 1.2 u_max (infeasible
+    # equilibrium) in each area. With the condensed controller's c both formulations state the
+    # same soft problem: the sparse one by Clarabel (to 1e-10), the condensed one by DAQP's soft
+    # rows (KKT-verified): u(0) agrees to 1e-5 (Clarabel's accuracy, as in bench_soft)
+    net = load_scenario(2)
+    _, pb = _problem(net)
+    dense, sparse = CentralizedMpc(pb), SparseMpc(pb)
+    same_c = sparse.soft_qp(quadratic=dense._soft.quadratic)
+    load0 = net.load_profile()[0]
+    for area in range(net.n_areas):
+        x, load = np.zeros(pb.n), load0.copy()
+        x[4 * area] = 0.5
+        questions = [("infeasible", x, load0)]
+        load[area] = 1.2 * net.u_max[area]
+        questions.append(("infeasible_load", np.zeros(pb.n), load))
+        for status, xq, lq in questions:
+            ref = dense.step(xq, lq)
+            assert (ref.status, ref.path, ref.extras["soft_path"]) == (status, "soft_qp", "daqp_soft")
+            soft = same_c.solve(*sparse.qp_data(xq, lq))
+            assert soft.found and not soft.verified and soft.max_slack > 1e-3
+            np.testing.assert_allclose(soft.z[:pb.m], ref.u, rtol=0, atol=1e-5)
+            got = sparse.step(xq, lq)  # the controller's own soft re-solve (c from the sparse H)
+            assert (got.status, got.path, got.extras["soft_path"]) == (status, "soft_qp", "clarabel")
+            assert not got.extras["soft_verified"] and got.extras["max_slack"] > 1e-3
+            assert np.all(np.abs(got.u) <= net.u_max + 1e-12)
+
+def test_without_a_soft_answer_the_soft_plan_is_shifted(monkeypatch):
+    net = load_scenario(2)
+    _, pb = _problem(net)
+    ctrl = SparseMpc(pb)
+    x = np.zeros(pb.n)
+    x[0] = 0.5
+    load = net.load_profile()[0]
+    first = ctrl.step(x, load)
+    assert (first.status, first.path) == ("infeasible", "soft_qp")
+    plan = ctrl.soft_qp().solve(*ctrl.qp_data(x, load)).z  # the same soft problem again
+    monkeypatch.setattr(SparseSoftQp, "solve", lambda self, g, d: SoftSolution(False, None, np.inf, False))
+    second = ctrl.step(x, load)
+    assert (second.status, second.path) == ("infeasible", "shifted_plan")
+    np.testing.assert_allclose(second.u, plan[ctrl._iu[1]:ctrl._iu[1] + pb.m], rtol=0, atol=1e-6)
 
 
 def test_unreachable_terminal_refused_at_build():

@@ -37,10 +37,14 @@ Statuses (u is always within the input bounds): ``"optimal"``; ``"infeasible_loa
 without an optimum and the least total bound violation of the phase-1 LP is certified
 positive: by weak duality from the method's dual ray, :meth:`SparseBoxQp.farkas_bound
 <pnsmpc.qp.sparse_box.SparseBoxQp.farkas_bound>`, else by the LP itself (HiGHS):
-P^N has no feasible point; ``extras["min_violation"]`` is that certified lower bound); ``"solver_failed"`` (no verified answer, incl. a QP
-optimum outside the terminal ellipsoid, see below). When not optimal, u is the previous
-plan shifted (path ``shifted_plan``) or else uO clipped to the bounds (path
-``clipped_equilibrium``); ``extras["reason"]`` says why.
+P^N has no feasible point; ``extras["min_violation"]`` is that certified lower bound);
+``"solver_failed"`` (no verified answer, incl. a QP optimum outside the terminal ellipsoid,
+see below). When not optimal, u comes, as in the condensed controller, from the soft
+re-solve (path ``soft_qp``: state bounds and x(N) = xO relaxed by the exact penalty,
+:mod:`pnsmpc.control.sparse_soft`, Clarabel, not verified; ``extras["max_slack"]``), or
+when that fails (or the ellipsoid is the trouble) the previous plan shifted (path
+``shifted_plan``) or else uO clipped to the bounds (path ``clipped_equilibrium``);
+``extras["reason"]`` says why.
 
 Limitation: for the terminal "ellipsoid" the quadratic constraint
 ``(x(N)-xO)'S(x(N)-xO) <= level`` is not a QP constraint. When the QP optimum lies inside
@@ -58,6 +62,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from pnsmpc.control.protocol import ControlStep
+from pnsmpc.control.sparse_soft import SparseSoftQp
 from pnsmpc.qp.sparse_box import SparseBoxQp, box_qp_kkt_residual
 from pnsmpc.mpc.problem import MpcError, MpcProblem, MpcProblemError, SolverNotSupportedError
 from pnsmpc.settings import TERMINAL_LEVEL_RTOL, VERIFY_TOL
@@ -227,6 +232,7 @@ class SparseMpc:
         self.nnz_H, self.nnz_C = int(H.nnz), int(C.nnz)
         self._Eb = np.vstack((pb.Eu, -pb.Eu, pb.Ex, -pb.Ex))
         self._eb = np.concatenate((pb.u_upper, -pb.u_lower, pb.x_upper, -pb.x_lower))
+        self._soft: SparseSoftQp | None = None
         if key == "schur":
             self.qp = SparseBoxQp(H, C, lb, ub, tol=self.tol)
             self.solver = None
@@ -238,7 +244,8 @@ class SparseMpc:
         self.reset()
 
     def reset(self) -> None:
-        """Forget the warm start, the previous plan and the counts."""
+        """Forget the warm start, the previous plan and the counts (the soft re-solve keeps
+        nothing between steps)."""
         self._warm: object = None
         self._plan: np.ndarray | None = None
         self.status_counts: dict[str, int] = {}
@@ -286,10 +293,31 @@ class SparseMpc:
         self._warm = {"x0": res["x"], "lam_x0": res["lam_x"], "lam_a0": res["lam_a"]} if ok else None
         return ok, z, info
 
+    def qp_data(self, x, load) -> tuple[np.ndarray, np.ndarray]:
+        """``(g, d)``: the linear term and the right-hand side of the QP at (x0, load)."""
+        return self._G_l @ load, self._D_x @ x + self._D_l @ load
+
     def _solve(self, x, load):
-        g = self._G_l @ load
-        d = self._D_x @ x + self._D_l @ load
+        g, d = self.qp_data(x, load)
         return self._solve_schur(g, d) if self.solver is None else self._solve_plugin(g, d)
+
+    def soft_qp(self, quadratic: float | None = None) -> SparseSoftQp:
+        """A soft re-solve of this controller's QP: the state bounds and x(N) = xO soft, the
+        input bounds and dynamics hard (:class:`pnsmpc.control.sparse_soft.SparseSoftQp`;
+        ``quadratic``: its c, by default from H). The controller builds its own, with the
+        default c, at the first step that needs it; call it with ``(g, d)`` of :meth:`qp_data`."""
+        pb = self.problem
+        states = np.ones(self.nz, dtype=bool)
+        for i in self._iu:
+            states[i:i + pb.m] = False
+        soft_entries = np.flatnonzero(states & (np.isfinite(self.lb) | np.isfinite(self.ub)))
+        terminal_rows = np.arange((pb.N - 1) * pb.n, pb.N * pb.n) if pb.terminal == "zero" else np.arange(0)
+        return SparseSoftQp(self.H, self.C, self.lb, self.ub, soft_entries, terminal_rows, quadratic=quadratic)
+
+    def _soft_solve(self, x, load):
+        if self._soft is None:
+            self._soft = self.soft_qp()
+        return self._soft.solve(*self.qp_data(x, load))
 
     # ------------------------------------------------------------------ public API
     def plan(self, x, load) -> tuple[np.ndarray, np.ndarray]:
@@ -334,9 +362,17 @@ class SparseMpc:
             if dN @ (pb.S @ dN) > pb.level * (1.0 + TERMINAL_LEVEL_RTOL):
                 ok = False
                 info.update(reason="solver_failed", detail="terminal_set_active: the QP optimum leaves X_f")
+        soft = None
+        if not ok and not info.get("detail", "").startswith("terminal_set_active"):
+            soft = self._soft_solve(x, load)  # the soft problem drops X_f: no help when X_f is the trouble
         if ok:
             status, path, u = "optimal", f"sparse_{self.solver_name}", z[:pb.m].copy()
             self._plan = np.array([z[i:i + pb.m] for i in self._iu])
+        elif soft is not None and soft.found:
+            status = info["reason"] if info["reason"] in ("infeasible_load", "infeasible") else "solver_failed"
+            path, u = "soft_qp", soft.z[:pb.m].copy()
+            self._plan = np.array([soft.z[i:i + pb.m] for i in self._iu])
+            info.update(max_slack=soft.max_slack, soft_verified=False, soft_path="clarabel")
         else:
             status, path, u = self._fallback(info["reason"], load)
         u = np.clip(u, pb.u_lower, pb.u_upper)
