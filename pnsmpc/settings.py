@@ -14,7 +14,7 @@ __all__ = [
     "PLUGIN_OPTIONS", "POLISH_ACCEPT_TOL", "POLISH_ITERATIONS", "POLISH_TOL", "PSD_TOL",
     "ROWS_DENSE_BYTES", "SIGN_TOL", "SOFT_CLARABEL_TOL", "SOFT_DAQP_PRIMAL_TOL", "SOFT_DUAL_DRIFT_TOL", "SOFT_DUAL_MAX_ROWS",
     "SOFT_PENALTY", "SOFT_QP_SOLVER", "SOFT_QUADRATIC",
-    "SOFT_VERIFIED_MAX_VARIABLES", "SOFT_WARM_SETS", "SOFT_WARM_SIMILARITY",
+    "SOFT_VERIFIED_MAX_VARIABLES", "SOFT_WARM_SETS", "SOFT_WARM_SIMILARITY", "SPARSE_SOFT_MAX_VARIABLES",
     "SYMMETRY_ATOL", "SYMMETRY_RTOL",
     "TERMINAL_LEVEL_RTOL", "TIGHT_SLACK_TOL", "VERIFY_TOL",
 ]
@@ -93,6 +93,11 @@ SOFT_WARM_SETS = 16
 #: ... the one used is the most similar (Jaccard index of the rows violated at the
 #: unconstrained optimum), when at least SOFT_WARM_SIMILARITY; otherwise a cold start
 SOFT_WARM_SIMILARITY = 0.7
+#: the sparse MPC's soft re-solve (Clarabel, pnsmpc.control.sparse_soft) runs up to this many
+#: soft variables (z, state-bound and terminal slacks); above, a step without an optimum
+#: shifts the previous plan. Measured, one thread: 0.5 s at 10 700 (100 areas, N = 15),
+#: 18-21 s at 107 000 (1000 areas), where the certified infeasible step alone takes 0.3-0.5 s
+SPARSE_SOFT_MAX_VARIABLES = 20000
 
 # --------------------------------------------------------------------------- Clarabel (SOCP)
 #: Clarabel's tol_gap_abs = tol_gap_rel = tol_feas for the ellipsoid SOCP (absolute/relative

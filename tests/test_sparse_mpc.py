@@ -14,6 +14,7 @@ import pytest
 
 from pnsmpc import continuous_model, discretize, load_scenario
 from pnsmpc.control.centralized import CentralizedMpc
+from pnsmpc.control import sparse as sparse_module
 from pnsmpc.control.sparse import SparseMpc, choose_formulation
 from pnsmpc.control.sparse_soft import SparseSoftQp
 from pnsmpc.qp.sparse_box import KktFactorError, SparseBoxQp
@@ -251,6 +252,20 @@ def test_without_a_soft_answer_the_soft_plan_is_shifted(monkeypatch):
     second = ctrl.step(x, load)
     assert (second.status, second.path) == ("infeasible", "shifted_plan")
     np.testing.assert_allclose(second.u, plan[ctrl._iu[1]:ctrl._iu[1] + pb.m], rtol=0, atol=1e-6)
+
+
+def test_no_soft_re_solve_above_its_size(monkeypatch):
+    net = load_scenario(2)
+    _, pb = _problem(net)
+    small = SparseMpc(pb)
+    size = small._soft_variables
+    assert size == small.nz + 14 * 5 + 20  # z, the angle bounds of x(1..N-1), the rows of x(N) = xO
+    monkeypatch.setattr(sparse_module, "SPARSE_SOFT_MAX_VARIABLES", size - 1)
+    ctrl = SparseMpc(pb)
+    x = np.zeros(pb.n)
+    x[0] = 0.5
+    st = ctrl.step(x, net.load_profile()[0])
+    assert (st.status, st.path) == ("infeasible", "clipped_equilibrium") and ctrl._soft is None
 
 
 def test_unreachable_terminal_refused_at_build():

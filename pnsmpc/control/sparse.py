@@ -41,8 +41,9 @@ P^N has no feasible point; ``extras["min_violation"]`` is that certified lower b
 ``"solver_failed"`` (no verified answer, incl. a QP optimum outside the terminal ellipsoid,
 see below). When not optimal, u comes, as in the condensed controller, from the soft
 re-solve (path ``soft_qp``: state bounds and x(N) = xO relaxed by the exact penalty,
-:mod:`pnsmpc.control.sparse_soft`, Clarabel, not verified; ``extras["max_slack"]``), or
-when that fails (or the ellipsoid is the trouble) the previous plan shifted (path
+:mod:`pnsmpc.control.sparse_soft`, Clarabel, not verified; ``extras["max_slack"]``), up to
+:data:`pnsmpc.settings.SPARSE_SOFT_MAX_VARIABLES` soft variables; above, when it fails or
+when the ellipsoid is the trouble, the previous plan shifted (path
 ``shifted_plan``) or else uO clipped to the bounds (path ``clipped_equilibrium``);
 ``extras["reason"]`` says why.
 
@@ -65,7 +66,7 @@ from pnsmpc.control.protocol import ControlStep
 from pnsmpc.control.sparse_soft import SparseSoftQp
 from pnsmpc.qp.sparse_box import SparseBoxQp, box_qp_kkt_residual
 from pnsmpc.mpc.problem import MpcError, MpcProblem, MpcProblemError, SolverNotSupportedError
-from pnsmpc.settings import TERMINAL_LEVEL_RTOL, VERIFY_TOL
+from pnsmpc.settings import SPARSE_SOFT_MAX_VARIABLES, TERMINAL_LEVEL_RTOL, VERIFY_TOL
 
 __all__ = ["CONDENSED_MAX_STATES", "SPARSE_SOLVERS", "SparseMpc", "choose_formulation"]
 
@@ -233,6 +234,7 @@ class SparseMpc:
         self._Eb = np.vstack((pb.Eu, -pb.Eu, pb.Ex, -pb.Ex))
         self._eb = np.concatenate((pb.u_upper, -pb.u_lower, pb.x_upper, -pb.x_lower))
         self._soft: SparseSoftQp | None = None
+        self._soft_variables = self.nz + sum(part.size for part in self._soft_layout())
         if key == "schur":
             self.qp = SparseBoxQp(H, C, lb, ub, tol=self.tol)
             self.solver = None
@@ -306,16 +308,24 @@ class SparseMpc:
         input bounds and dynamics hard (:class:`pnsmpc.control.sparse_soft.SparseSoftQp`;
         ``quadratic``: its c, by default from H). The controller builds its own, with the
         default c, at the first step that needs it; call it with ``(g, d)`` of :meth:`qp_data`."""
+        soft_entries, terminal_rows = self._soft_layout()
+        return SparseSoftQp(self.H, self.C, self.lb, self.ub, soft_entries, terminal_rows, quadratic=quadratic)
+
+    def _soft_layout(self) -> tuple[np.ndarray, np.ndarray]:
+        """(the bounded state entries of z, the rows of x(N) = xO): what the soft problem relaxes."""
         pb = self.problem
         states = np.ones(self.nz, dtype=bool)
         for i in self._iu:
             states[i:i + pb.m] = False
         soft_entries = np.flatnonzero(states & (np.isfinite(self.lb) | np.isfinite(self.ub)))
         terminal_rows = np.arange((pb.N - 1) * pb.n, pb.N * pb.n) if pb.terminal == "zero" else np.arange(0)
-        return SparseSoftQp(self.H, self.C, self.lb, self.ub, soft_entries, terminal_rows, quadratic=quadratic)
+        return soft_entries, terminal_rows
 
     def _soft_solve(self, x, load):
+        """The soft answer, or None above :data:`pnsmpc.settings.SPARSE_SOFT_MAX_VARIABLES`."""
         if self._soft is None:
+            if self._soft_variables > SPARSE_SOFT_MAX_VARIABLES:
+                return None
             self._soft = self.soft_qp()
         return self._soft.solve(*self.qp_data(x, load))
 
