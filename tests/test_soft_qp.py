@@ -10,6 +10,7 @@ import pytest
 
 from pnsmpc import continuous_model, discretize, load_scenario
 from pnsmpc.control.centralized import CentralizedMpc
+from pnsmpc.control.factory import make_controller
 from pnsmpc.mpc.problem import MpcProblem, SolverNotSupportedError
 from pnsmpc.qp import soft_daqp
 from pnsmpc.qp.parametric import ParametricQp, QpDataError
@@ -201,3 +202,32 @@ def test_controller_refuses_an_unknown_soft_method_before_any_work(questions):
     with pytest.raises(SolverNotSupportedError, match=r"soft_method is 'daqp' but should be one of"):
         CentralizedMpc(pb, soft_method="daqp")
     assert issubclass(SolverNotSupportedError, ValueError)
+
+
+@pytest.mark.parametrize("scenario", [1, 2, 3])
+@pytest.mark.parametrize("discretization", ["D", "Dss"])
+@pytest.mark.parametrize("mpc", ["zero", "full", "diag"])
+def test_default_soft_path_on_the_18_benchmark_controllers(scenario, discretization, mpc):
+    # the 18 experiments' controllers (the ellipsoid dropped, its cost kept, for full/diag):
+    # angles at 0.3 and 1.0 rad, loads at 1.3 and 2 u_max, in two areas: DAQP's soft rows
+    # answer every question verified and equal the dual method (an independent solver) to 1e-8;
+    # with the ellipsoid dropped some of the full/diag questions are feasible (no slack)
+    net = load_scenario(scenario)
+    ctrl = make_controller(net, discretization, mpc)
+    pb, fast, dual = ctrl.problem, ctrl._soft, SoftQp(ctrl.qp, method="dual")
+    load0 = net.load_profile()[30]
+    with_slack = 0
+    for area in (0, net.n_areas - 1):
+        for magnitude in (0.3, 1.0):
+            x = np.zeros(pb.n)
+            x[4 * area] = magnitude
+            load = load0.copy()
+            load[area] = (1.0 + magnitude) * net.u_max[area]
+            for xq, lq in ((x, load0), (np.zeros(pb.n), load)):
+                theta = pb.theta(xq, lq)
+                got, ref = fast.solve(theta), dual.solve(theta)
+                assert got.verified and got.solution.path == "daqp_soft"
+                assert ref.verified and ref.solution.path == "dual_active_set"
+                np.testing.assert_allclose(got.solution.z, ref.solution.z, rtol=0, atol=1e-8)
+                with_slack += got.max_slack > 1e-3
+    assert with_slack >= (8 if mpc == "zero" else 2)  # x(N) = xO soft too for "zero"
