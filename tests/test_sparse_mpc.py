@@ -1,4 +1,4 @@
-"""The sparse multiple-shooting MPC (pnsmpc.control.sparse) and its QP solver (sparse_qp).
+"""The sparse multiple-shooting MPC (pnsmpc.control.sparse) and its QP solver (pnsmpc.qp.sparse_box).
 
 Cross-checks: the sparse controller's inputs equal the condensed CentralizedMpc's (an
 independent formulation and solver) to 1e-8 along closed loops, with and without active
