@@ -3,7 +3,8 @@
 ::
 
     OMP_NUM_THREADS=1 python -m experiments.bench_distributed [--sections ranking tight rho scaling]
-        [--sizes 10 100 1000] [--scaling-tsim 30] [--central-max 100] [--json FILE]
+        [--sizes 10 100 1000] [--scaling-tsim 30] [--scaling-load-steps per-area|one]
+        [--central-max 100] [--json FILE]
 
 Prints markdown tables of figures measured in this one run. Per step (medians):
 ``area total`` is the sum of the areas' compute (thread CPU) times, i.e. one core doing
@@ -17,7 +18,8 @@ orchestration included); ``wall`` its wall-clock time (inflated on a loaded mach
 * ``tight``: admm with tolerances 1e-10 in closed loop: largest |u - u_centralized|.
 * ``rho``: admm iterations and eta against rho on scenario 2.
 * ``scaling``: synthetic ring-plus-chords networks: admm iterations per step, time per
-  area and iteration, per step; centralized beside it up to ``--central-max`` areas
+  area and iteration, per step (disturbed by M load steps, or with ``--scaling-load-steps
+  one`` by one); centralized beside it up to ``--central-max`` areas
   through ``make_controller`` and up to ``--sparse-max`` as ``SparseMpc`` built directly
   (``build_s``: the controller's construction only, not the network checks of
   ``make_controller``, which cost O(M^2)).
@@ -140,10 +142,14 @@ def _centralized(net, model, sparse: bool):
     return _CpuTimed(cent), build
 
 
-def scaling(sizes: Sequence[int], tsim: int, central_max: int, sparse_max: int = 0) -> list[dict]:
+def scaling(sizes: Sequence[int], tsim: int, central_max: int, sparse_max: int = 0,
+            load_steps: str = "per-area") -> list[dict]:
+    """The scaling rows; ``load_steps``: ``"per-area"`` (the synthetic default, M load steps at
+    random samples in [5, Tsim/2], so about M/6 areas step at once) or ``"one"`` (one load
+    step in one area)."""
     rows = []
     for M in sizes:
-        net = synthetic_network(M, seed=0, Tsim=tsim)
+        net = synthetic_network(M, seed=0, Tsim=tsim, n_load_steps=M if load_steps == "per-area" else 1)
         model = discretize(continuous_model(net), "Dss", net.Ts)
         t = time.perf_counter()
         # the registry directly: make_controller's network preflight costs O(M^2) (measured, reported)
@@ -152,7 +158,8 @@ def scaling(sizes: Sequence[int], tsim: int, central_max: int, sparse_max: int =
         res = pnsmpc.simulate_closed_loop(net, ctrl)
         c = res.communication
         per_iter = c.area_times.sum(axis=1) / (M * np.maximum(c.iterations, 1))
-        row = {"M": M, "controller": "admm", "build_s": build, **_stats(res, ctrl.cpu),
+        row = {"M": M, "controller": "admm", "load_steps": len(net.load_steps), "build_s": build,
+               **_stats(res, ctrl.cpu),
                "area_iteration_median_us": 1e6 * float(np.median(per_iter))}
         rows.append(row)
         print(f"# done: M = {M} admm: {json.dumps(row, default=float)}", file=sys.stderr, flush=True)
@@ -225,6 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sections", nargs="+", default=list(SECTIONS), metavar="S")
     p.add_argument("--sizes", nargs="+", type=int, default=[10, 100, 1000], metavar="M")
     p.add_argument("--scaling-tsim", type=int, default=30, metavar="T")
+    p.add_argument("--scaling-load-steps", default="per-area", choices=("per-area", "one"),
+                   help="synthetic disturbances: M load steps (default) or one load step in one area")
     p.add_argument("--central-max", type=int, default=100, metavar="M",
                    help="centralized beside admm up to M areas, built by make_controller")
     p.add_argument("--sparse-max", type=int, default=1000, metavar="M",
@@ -268,9 +277,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         _print_rows(out["rho"], ["rho", "eta_vs_central_pct", "iterations_mean", "iterations_max",
                                  "total_median_ms", "cpu_median_ms", "statuses"])
     if "scaling" in args.sections:
-        out["scaling"] = scaling(args.sizes, args.scaling_tsim, args.central_max, args.sparse_max)
+        out["scaling"] = scaling(args.sizes, args.scaling_tsim, args.central_max, args.sparse_max,
+                                 args.scaling_load_steps)
         print(f"\n### Scaling (ring + chords, seed 0, Tsim {args.scaling_tsim}, MPCzero)\n")
-        _print_rows(out["scaling"], ["M", "controller", "build_s", "iterations_mean", "iterations_max",
+        _print_rows(out["scaling"], ["M", "controller", "load_steps", "build_s", "iterations_mean", "iterations_max",
                                      "area_iteration_median_us", "parallel_median_ms", "total_median_ms",
                                      "cpu_median_ms", "wall_median_ms", "eta_vs_central_pct", "max_abs_du", "statuses"])
     if args.json:
