@@ -21,8 +21,8 @@ orchestration included); ``wall`` its wall-clock time (inflated on a loaded mach
   area and iteration, per step (disturbed by M load steps, or with ``--scaling-load-steps
   one`` by one); centralized beside it up to ``--central-max`` areas
   through ``make_controller`` and up to ``--sparse-max`` as ``SparseMpc`` built directly
-  (``build_s``: the controller's construction only, not the network checks of
-  ``make_controller``, which cost O(M^2)).
+  (``build_s``: the controller's construction only, without the network checks and the
+  discretization that ``make_controller`` adds: 0.4 s of its 2.95 s for admm at M = 1000).
 
 Exit code 2 with one line on stderr for bad arguments (nothing run).
 """
@@ -152,7 +152,7 @@ def scaling(sizes: Sequence[int], tsim: int, central_max: int, sparse_max: int =
         net = synthetic_network(M, seed=0, Tsim=tsim, n_load_steps=M if load_steps == "per-area" else 1)
         model = discretize(continuous_model(net), "Dss", net.Ts)
         t = time.perf_counter()
-        # the registry directly: make_controller's network preflight costs O(M^2) (measured, reported)
+        # the registry directly: build_s is the controller's construction alone (module docstring)
         ctrl = _CpuTimed(registry.build("admm", net, model, "zero"))
         build = time.perf_counter() - t
         res = pnsmpc.simulate_closed_loop(net, ctrl)
