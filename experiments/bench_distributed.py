@@ -128,8 +128,8 @@ def rho_sweep() -> list[dict]:
 
 def _centralized(net, model, sparse: bool):
     """The centralized controller: ``make_controller`` (``sparse`` False), or the sparse
-    formulation built directly from ``mpc_problem`` (skipping make_controller's O(M^2)
-    network preflight at large M); returns it CPU-timed, and its construction time."""
+    formulation built directly from ``mpc_problem`` (its construction alone, as for admm);
+    returns it CPU-timed, and its construction time."""
     if not sparse:
         cent = make_controller(net, "Dss", "zero")
         return _CpuTimed(cent), cent.build_times["controller_build_time"]  # without the preflight
