@@ -148,16 +148,21 @@ def test_foreign_manifest_removes_nothing(tmp_path, capsys):
                                 "manifest of experiments.sweep; no old file removed"]
 
 
+def _write_hold_controller(path) -> None:
+    """A user controller module: ``factory`` returns a controller that holds u = the load."""
+    path.write_text(
+        "import numpy as np\nfrom pnsmpc import ControlStep\n"
+        "class Hold:\n    def step(self, x, load):\n"
+        "        return ControlStep(np.asarray(load, float).copy(), 'optimal', 0.0, 'hold')\n"
+        "def factory(network, model, options):\n    return Hold()\n")
+
+
 def test_controller_flag(tmp_path, capsys, monkeypatch):
     path = net_file(tmp_path)
     rc, _, err = run(["--network", str(path), "--controller", "no_such_mod_q:f", "--out", str(tmp_path / "o")],
                      capsys)
     assert rc == 2 and err.count("\n") == 1 and "cannot import module 'no_such_mod_q'" in err
-    (tmp_path / "hold_ctrl.py").write_text(
-        "import numpy as np\nfrom pnsmpc import ControlStep\n"
-        "class Hold:\n    def step(self, x, load):\n"
-        "        return ControlStep(np.asarray(load, float).copy(), 'optimal', 0.0, 'hold')\n"
-        "def factory(network, model, options):\n    return Hold()\n")
+    _write_hold_controller(tmp_path / "hold_ctrl.py")
     monkeypatch.syspath_prepend(str(tmp_path))
     out = tmp_path / "out"
     rc, _, _ = run(["--network", str(path), "--controller", "hold_ctrl:factory", "--controller", "centralized",
@@ -220,11 +225,7 @@ def test_user_controller_without_spec_is_labelled_by_its_name(tmp_path, capsys, 
     from pnsmpc import load_mat
 
     path = net_file(tmp_path)
-    (tmp_path / "hold_ctrl2.py").write_text(
-        "import numpy as np\nfrom pnsmpc import ControlStep\n"
-        "class Hold:\n    def step(self, x, load):\n"
-        "        return ControlStep(np.asarray(load, float).copy(), 'optimal', 0.0, 'hold')\n"
-        "def factory(network, model, options):\n    return Hold()\n")
+    _write_hold_controller(tmp_path / "hold_ctrl2.py")
     monkeypatch.syspath_prepend(str(tmp_path))
     out = tmp_path / "out"
     rc, _, _ = run(["--network", str(path), "--controller", "hold_ctrl2:factory", "--mpc", "zero",
