@@ -61,21 +61,18 @@ class SparseSoftQp:
         nS, nT = S.size, T.size
         hard_up, hard_lo = hard[np.isfinite(ub[hard])], hard[np.isfinite(lb[hard])]
         soft_up, soft_lo = S[np.isfinite(ub[S])], S[np.isfinite(lb[S])]
-        pick = lambda idx: sp.csr_matrix((np.ones(idx.size), (np.arange(idx.size), idx)), shape=(idx.size, nz))  # noqa: E731
-        slack = lambda idx: sp.csr_matrix((np.full(idx.size, -1.0), (np.arange(idx.size), np.searchsorted(S, idx))),  # noqa: E731
-                                          shape=(idx.size, nS))
-        zeros = lambda r, c: sp.csr_matrix((r, c))  # noqa: E731
+        zeros = sp.csr_matrix
         eye_T = sp.identity(nT, format="csr")
         blocks = [
-            [C[D], zeros(D.size, nS), zeros(D.size, nT)],             # dynamics (zero cone)
-            [pick(soft_up), slack(soft_up), zeros(soft_up.size, nT)],    # z_j - s_j <= ub_j
-            [-pick(soft_lo), slack(soft_lo), zeros(soft_lo.size, nT)],   # -z_j - s_j <= -lb_j
-            [C[T], zeros(nT, nS), -eye_T],                                # C_T z - t <= d_T
-            [-C[T], zeros(nT, nS), -eye_T],                               # -C_T z - t <= -d_T
-            [zeros(nS + nT, nz), -sp.identity(nS + nT, format="csr")],   # s, t >= 0
-            [pick(hard_up), zeros(hard_up.size, nS + nT)],                # hard bounds
-            [-pick(hard_lo), zeros(hard_lo.size, nS + nT)],
-        ]
+            [C[D], zeros((D.size, nS)), zeros((D.size, nT))],                           # dynamics (zero cone)
+            [_select(soft_up, nz), -_select(np.searchsorted(S, soft_up), nS), zeros((soft_up.size, nT))],
+            [-_select(soft_lo, nz), -_select(np.searchsorted(S, soft_lo), nS), zeros((soft_lo.size, nT))],
+            [C[T], zeros((nT, nS)), -eye_T],                                            # C_T z - t <= d_T
+            [-C[T], zeros((nT, nS)), -eye_T],                                           # -C_T z - t <= -d_T
+            [zeros((nS + nT, nz)), -sp.identity(nS + nT, format="csr")],               # s, t >= 0
+            [_select(hard_up, nz), zeros((hard_up.size, nS + nT))],                    # hard bounds
+            [-_select(hard_lo, nz), zeros((hard_lo.size, nS + nT))],
+        ]  # rows 2-3: z_j - s_j <= ub_j and -z_j - s_j <= -lb_j
         self._A = sp.vstack([sp.hstack(row, format="csr") for row in blocks], format="csc")
         self._P = sp.triu(sp.block_diag((H, self.c * sp.identity(nS + nT)), format="csc"), format="csc")
         self._cones = [clarabel.ZeroConeT(D.size), clarabel.NonnegativeConeT(self._A.shape[0] - D.size)]
@@ -94,3 +91,8 @@ class SparseSoftQp:
         if res.status != clarabel.SolverStatus.Solved or not np.all(np.isfinite(v)):
             return SoftSolution(False, None, np.inf, False)
         return SoftSolution(True, v[:self.nz], float(v[self.nz:].max(initial=0.0)), False)
+
+
+def _select(idx: np.ndarray, n: int) -> sp.csr_matrix:
+    """Rows e_k' (k in ``idx``) of the n x n identity."""
+    return sp.csr_matrix((np.ones(idx.size), (np.arange(idx.size), idx)), shape=(idx.size, n))
