@@ -17,7 +17,7 @@ from pnsmpc.control.centralized import CentralizedMpc
 from pnsmpc.control import sparse as sparse_module
 from pnsmpc.control.sparse import SparseMpc, choose_formulation
 from pnsmpc.control.sparse_soft import SparseSoftQp
-from pnsmpc.qp.sparse_box import KktFactorError, SparseBoxQp
+from pnsmpc.qp.sparse_box import BoxQpDataError, KktFactorError, SparseBoxQp
 from pnsmpc.io.native import native_stdout_silenced
 from pnsmpc.mpc.problem import MpcError, MpcProblem, SolverNotSupportedError
 from pnsmpc.network.synthetic import synthetic_network
@@ -252,6 +252,14 @@ def test_without_a_soft_answer_the_soft_plan_is_shifted(monkeypatch):
     second = ctrl.step(x, load)
     assert (second.status, second.path) == ("infeasible", "shifted_plan")
     np.testing.assert_allclose(second.u, plan[ctrl._iu[1]:ctrl._iu[1] + pb.m], rtol=0, atol=1e-6)
+
+
+def test_soft_qp_refuses_indices_outside_the_problem():
+    H, C = np.eye(3), np.ones((1, 3))
+    with pytest.raises(BoxQpDataError, match=r"soft_entries should index \[0, 3\) but holds 1..3"):
+        SparseSoftQp(H, C, np.zeros(3), np.ones(3), [3, 1], [])
+    with pytest.raises(BoxQpDataError, match=r"terminal_rows should index \[0, 1\) but holds -1..-1"):
+        SparseSoftQp(H, C, np.zeros(3), np.ones(3), [0], [-1])
 
 
 def test_no_soft_re_solve_above_its_size(monkeypatch):

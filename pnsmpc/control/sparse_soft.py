@@ -24,6 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from pnsmpc.qp.clarabel_solver import clarabel_settings
+from pnsmpc.qp.sparse_box import BoxQpDataError
 from pnsmpc.qp.soft import SoftSolution
 from pnsmpc.settings import SOFT_CLARABEL_TOL, SOFT_PENALTY, SOFT_QUADRATIC
 
@@ -45,14 +46,22 @@ class SparseSoftQp:
         Exact penalty (:data:`pnsmpc.settings.SOFT_PENALTY`).
     quadratic : float, optional
         c; default ``SOFT_QUADRATIC * max(1, max|H|)``.
+
+    Raises
+    ------
+    BoxQpDataError
+        ``soft_entries`` or ``terminal_rows`` outside z or the rows of C.
     """
 
     def __init__(self, H, C, lb, ub, soft_entries, terminal_rows, rho: float = SOFT_PENALTY,
                  quadratic: float | None = None) -> None:
         H, C = sp.csr_matrix(H), sp.csr_matrix(C)
         nz, ne = H.shape[0], C.shape[0]
-        S = np.asarray(soft_entries, dtype=int)
-        T = np.asarray(terminal_rows, dtype=int)
+        S = np.unique(np.asarray(soft_entries, dtype=int))  # sorted: the slack of entry S[i] is i
+        T = np.unique(np.asarray(terminal_rows, dtype=int))
+        for name, idx, n in (("soft_entries", S, nz), ("terminal_rows", T, ne)):
+            if idx.size and not (0 <= idx[0] and idx[-1] < n):
+                raise BoxQpDataError(f"{name} should index [0, {n}) but holds {idx[0]}..{idx[-1]}")
         D = np.setdiff1d(np.arange(ne), T)
         hard = np.setdiff1d(np.arange(nz), S)
         self.rho = float(rho)
