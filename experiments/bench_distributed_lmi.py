@@ -30,7 +30,7 @@ __all__ = ["compare_scenarios", "measure_distributed", "measure_centralized"]
 MEMORY_CAP = 12 * 1024**3
 
 
-def measure_distributed(M: int, topology: str = "ring_chords", seed: int = 1, max_iterations: int = 100) -> dict:
+def measure_distributed(M: int, topology: str = "ring_chords", seed: int = 1, max_iterations: int = 150) -> dict:
     """Design and certify the distributed terminal ingredients of one synthetic network."""
     from lmi.distributed import certify_global, design_distributed
     from pnsmpc.mpc.distributed_terminal import area_subsystems
@@ -51,7 +51,8 @@ def measure_distributed(M: int, topology: str = "ring_chords", seed: int = 1, ma
     return {"M": M, "topology": topology, "seed": seed, "ties": len(net.ties), "data_time": t_data,
             "design_time": t_design, "area_time_mean": float(times.mean()), "area_time_max": float(times.max()),
             "area_cpu_mean": float(cpu.mean()), "area_cpu_max": float(cpu.max()), "load_average": os.getloadavg()[0],
-            "rounds": design.iterations, "gain_weight": design.gain_weight, "certify_time": t_cert,
+            "rounds": design.iterations, "gain_weight": design.gain_weight,
+            "input_weight": design.input_weight, "certify_time": t_cert,
             "certified": cert.passed,
             "min_pivot_decrease": cert.min_pivot_decrease, "min_pivot_schur": cert.min_pivot_schur,
             "local_min_eig": cert.local_min_eig, "min_eig_S": cert.min_eig_S,
@@ -123,10 +124,11 @@ def _child(kind: str, M: int, topology: str, seed: int, max_iterations: int) -> 
 
 
 def _table(rows: list[dict]) -> str:
-    head = ("| M | ties | rounds | gain weight | design wall (s) | per area wall mean / max (s) "
+    head = ("| M | ties | rounds | gain rung (w, r) | design wall (s) | per area wall mean / max (s) "
             "| per area CPU mean / max (s) | certify (s) | peak RSS (MB) | load avg | certified |\n"
             "|---|---|---|---|---|---|---|---|---|---|---|")
-    body = [f"| {r['M']} | {r.get('ties', '')} | {r.get('rounds', '')} | {r.get('gain_weight', '')} | "
+    body = [f"| {r['M']} | {r.get('ties', '')} | {r.get('rounds', '')} | "
+            f"{(r['gain_weight'], r['input_weight']) if 'gain_weight' in r else ''} | "
             f"{r.get('design_time', float('nan')):.1f} | "
             f"{r.get('area_time_mean', float('nan')):.3f} / {r.get('area_time_max', float('nan')):.3f} | "
             f"{r.get('area_cpu_mean', float('nan')):.3f} / {r.get('area_cpu_max', float('nan')):.3f} | "
@@ -144,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--centralized", action="store_true", help="also run the centralized block design")
     ap.add_argument("--scenarios", action="store_true",
                     help="only compare with the centralized block design on scenarios 1-3")
-    ap.add_argument("--max-iterations", type=int, default=100, help="consensus rounds before giving up")
+    ap.add_argument("--max-iterations", type=int, default=150, help="consensus rounds before giving up (default 150, design_distributed's)")
     ap.add_argument("--json", default=None, help="write the rows to this JSON file")
     ap.add_argument("--one", nargs=2, metavar=("KIND", "M"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)

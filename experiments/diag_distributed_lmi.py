@@ -11,6 +11,7 @@ for the whole network)::
 
     python -m experiments.diag_distributed_lmi --M 1000 --weights 1 0.1
     python -m experiments.diag_distributed_lmi --M 1000 --center 437 --hops 3 --weights 1 0.1
+    python -m experiments.diag_distributed_lmi --M 1000 --topology grid --weights 0.1 --input-weight 0.1
 """
 
 from __future__ import annotations
@@ -108,7 +109,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--M", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--topology", default="ring_chords", choices=["ring_chords", "grid"])
-    ap.add_argument("--weights", type=float, nargs="+", default=[1.0, 0.1], help="gain weights (lmi GAIN_LADDER)")
+    ap.add_argument("--weights", type=float, nargs="+", default=[1.0, 0.1],
+                    help="gain weights w of the non-output states (the w of lmi's GAIN_LADDER rungs)")
+    ap.add_argument("--input-weight", type=float, default=1.0, help="the r of the rungs: R scaled by it")
     ap.add_argument("--delta", type=float, default=1e-7, help="margin of (2), normalized units")
     ap.add_argument("--center", type=int, default=None, help="restrict to the areas near this area id")
     ap.add_argument("--hops", type=int, default=2)
@@ -123,9 +126,10 @@ def main(argv: list[str] | None = None) -> int:
         areas = [a for a in subs if a in keep]
     scale, keys = _scale_of(subs), tie_keys(tuple(subs), nbrs)
     for w in args.weights:
-        locs = {a: local_lmi(a, subs, nbrs, keys, local_lqr(a, subs[a], scale, w), DEFAULT_EPS, scale) for a in areas}
-        print(json.dumps({"M": args.M, "gain_weight": w, "delta": args.delta, **joint_feasibility(locs, areas,
-                                                                                                 args.delta)}))
+        locs = {a: local_lmi(a, subs, nbrs, keys, local_lqr(a, subs[a], scale, w, args.input_weight), DEFAULT_EPS,
+                             scale) for a in areas}
+        print(json.dumps({"M": args.M, "gain_weight": w, "input_weight": args.input_weight, "delta": args.delta,
+                          **joint_feasibility(locs, areas, args.delta)}))
     return 0
 
 

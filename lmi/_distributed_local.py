@@ -182,14 +182,17 @@ def gain_weights(sub: Subsystem, weight: float) -> np.ndarray:
     return 0.5 * (Qg + Qg.T)
 
 
-def local_lqr(label, sub: Subsystem, scale: float, weight: float = 1.0) -> np.ndarray:
-    """The local LQR gain of (A_i, B_i, Q_g, R_i) (u = K x), Q_g = :func:`gain_weights`; own data only.
+def local_lqr(label, sub: Subsystem, scale: float, weight: float = 1.0, input_weight: float = 1.0) -> np.ndarray:
+    """The local LQR gain of (A_i, B_i, Q_g, input_weight R_i) (u = K x), Q_g = :func:`gain_weights`;
+    own data only.
 
-    The certificate always uses the true cost Q_i + K_i'R_iK_i; ``weight`` only shapes the gain.
+    The certificate always uses the true cost Q_i + K_i'R_iK_i; ``weight`` and ``input_weight``
+    only shape the gain (``input_weight`` < 1: cheaper inputs, a firmer gain).
     """
     try:
-        P = sla.solve_discrete_are(sub.A, sub.B, gain_weights(sub, weight) / scale, sub.R / scale)
-        K = -np.linalg.solve(sub.R / scale + sub.B.T @ P @ sub.B, sub.B.T @ P @ sub.A)
+        R = input_weight * sub.R
+        P = sla.solve_discrete_are(sub.A, sub.B, gain_weights(sub, weight) / scale, R / scale)
+        K = -np.linalg.solve(R / scale + sub.B.T @ P @ sub.B, sub.B.T @ P @ sub.A)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise LmiInfeasibleError(
             f"subsystem {label!r}: no local LQR gain for (A_i, B_i, Q_i, R_i) ({exc}); the decentralized "

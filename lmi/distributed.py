@@ -12,8 +12,9 @@ block-diagonal S = diag(S_i), K = diag(K_i) with the GLOBAL decrease
 Method (neighbourhood relaxation in the spirit of Conte, Jones, Morari & Zeilinger,
 Automatica 2016). Each area takes the local LQR gain K_i of (A_i, B_i, Q_i, R_i) (own
 data only); if that certifies nothing within RUNG_ROUNDS rounds, every area takes the LQR gain
-with its non-output state weights scaled by the next rung of GAIN_LADDER (it then leans less on
-the tie springs in A_i) and the consensus restarts. With w_i = (x_i, y_j for j in N_i),
+of the next rung of GAIN_LADDER, (w, r): its non-output state weights scaled by w (it then
+leans less on the tie springs in A_i) and R_i by r (a firmer gain), and the consensus
+restarts. With w_i = (x_i, y_j for j in N_i),
 F_i = [A_i + B_i K_i, C_ij ...] and
 
     G_i(S_i) = F_i' S_i F_i - blkdiag((1-eps) S_i - Q_i - K_i'R_iK_i, 0)
@@ -93,8 +94,12 @@ DEFAULT_RHO = 30.0
 RELAXATION = 1.8
 #: consensus rounds between two check steps (each costs about one round)
 CHECK_EVERY = 2
-#: weights of the non-output states in the local gain design, tried in turn (1: plain LQR)
-GAIN_LADDER = (1.0, 0.1)
+#: rungs (w, r) of the local gain design, tried in turn: the LQR gain with the non-output state
+#: weights scaled by w and R by r ((1, 1): plain LQR). The second rung certified synthetic
+#: networks in 4-12 rounds (ring + chords, M = 50 / 200 / 1000) and 8-68 (grid, M = 50 / 200 /
+#: 1000), where (0.1, 1) took 28-32 rounds on the rings and left the 1000-area grid infeasible
+#: (the joint problem of every local LMI has a Farkas certificate: experiments.diag_distributed_lmi)
+GAIN_LADDER = ((1.0, 1.0), (0.1, 0.1))
 #: consensus rounds of each rung of the ladder but the last (which gets the rest)
 RUNG_ROUNDS = 40
 
@@ -131,9 +136,9 @@ class DistributedDesign:
     subsystems : dict
         The (validated) data the design was made for.
     certificate : GlobalCertificate or None
-    gain_weight : float
-        Weight of the non-output states in the local gain design that succeeded (the rung
-        of :data:`GAIN_LADDER`); redesigns use the same.
+    gain_weight, input_weight : float
+        The rung (w, r) of :data:`GAIN_LADDER` that succeeded: the weight of the non-output
+        states and the scale of R in the local gain design; redesigns use the same.
     """
 
     labels: tuple
@@ -153,6 +158,7 @@ class DistributedDesign:
     subsystems: dict = field(default_factory=dict, repr=False)
     certificate: GlobalCertificate | None = None
     gain_weight: float = 1.0
+    input_weight: float = 1.0
 
 
 @dataclass
@@ -302,7 +308,7 @@ def _ties(subs: dict, keys: dict, active: set, old: DistributedDesign | None, sc
 
 
 def _run_design(subs: dict, nbrs: dict, active: list, old: DistributedDesign | None, eps: float,
-                rho: float, scale: float, max_iterations: int, gain_weight: float,
+                rho: float, scale: float, max_iterations: int, rung: tuple[float, float],
                 spent: dict | None = None) -> DistributedDesign:
     """Redesign ``active``; their kept neighbours only re-check their LMI (2) with S_k, K_k fixed.
 
@@ -316,7 +322,7 @@ def _run_design(subs: dict, nbrs: dict, active: list, old: DistributedDesign | N
         if lab not in act and (old is None or lab not in old.S or not _same(subs[lab], old.subsystems[lab])):
             raise LmiInputError(f"subsystem {lab!r} is not redesigned but has no design or its data changed; "
                                 "redesign it too")
-    K = {lab: (local_lqr(lab, subs[lab], scale, gain_weight) if lab in act else old.K[lab]) for lab in labels}
+    K = {lab: (local_lqr(lab, subs[lab], scale, *rung) if lab in act else old.K[lab]) for lab in labels}
     Z, free = _ties(subs, keys, act, old, scale)
     checkers = [lab for lab in labels if lab not in act and any(j in act for j in nbrs[lab])]
     locs = {lab: local_lmi(lab, subs, nbrs, keys, K[lab], eps, scale) for lab in labels if lab in act}
@@ -342,7 +348,7 @@ def _run_design(subs: dict, nbrs: dict, active: list, old: DistributedDesign | N
         area_times={lab: spent["times"].get(lab, 0.0) for lab in labels},
         area_cpu_times={lab: spent["cpu"].get(lab, 0.0) for lab in labels}, iterations=spent["rounds"],
         redesigned=tuple(lab for lab in labels if lab in act), checked=tuple(checkers), scale=scale,
-        eps=eps, rho=rho, subsystems=subs, gain_weight=gain_weight)
+        eps=eps, rho=rho, subsystems=subs, gain_weight=rung[0], input_weight=rung[1])
     design.certificate = certify_global(design)
     if not design.certificate.passed:
         raise LmiNumericalError("the assembled design failed its global certificate: "
@@ -355,14 +361,14 @@ def _scale_of(subs: dict) -> float:
 
 
 def design_distributed(subsystems: Mapping, *, eps: float = DEFAULT_EPS, rho: float = DEFAULT_RHO,
-                       max_iterations: int = 100, scale: float | None = None,
-                       gain_ladder: Iterable[float] = GAIN_LADDER, rung_rounds: int = RUNG_ROUNDS) -> DistributedDesign:
+                       max_iterations: int = 150, scale: float | None = None,
+                       gain_ladder: Iterable = GAIN_LADDER, rung_rounds: int = RUNG_ROUNDS) -> DistributedDesign:
     """Design block-diagonal S, K from local problems (own and neighbours' data only).
 
     Gain ladder: if the consensus certifies nothing within ``rung_rounds`` rounds, every area
-    recomputes its gain with the next weight of ``gain_ladder`` on its non-output states
-    (:func:`lmi._distributed_local.gain_weights`) and the consensus restarts from Z = 0 (a
-    network-wide flag, like the stop flag). The last rung gets the rest of ``max_iterations``;
+    recomputes its gain with the next rung (w, r) of ``gain_ladder``: w on its non-output
+    states (:func:`lmi._distributed_local.gain_weights`), R scaled by r; the consensus
+    restarts from Z = 0 (a network-wide flag, like the stop flag). The last rung gets the rest of ``max_iterations``;
     rounds and per-area times count every rung.
 
     Parameters
@@ -377,8 +383,8 @@ def design_distributed(subsystems: Mapping, *, eps: float = DEFAULT_EPS, rho: fl
         Consensus rounds before giving up.
     scale : float, optional
         Normalization of Q, R (default their largest entry); kept by :func:`redesign`.
-    gain_ladder : iterable of float
-        Weights in (0, 1] of the non-output states in the local gain design, tried in turn.
+    gain_ladder : iterable of (float, float) or float
+        Rungs (w, r), w in (0, 1], r > 0, tried in turn; a number w is the rung (w, 1).
     rung_rounds : int
         Rounds each rung but the last gets.
 
@@ -400,31 +406,43 @@ def design_distributed(subsystems: Mapping, *, eps: float = DEFAULT_EPS, rho: fl
         raise LmiInputError(f"eps must be in [0, 1), got {eps!r}")
     if not rho > 0 or not max_iterations >= 0:
         raise LmiInputError(f"rho must be > 0 and max_iterations >= 0, got {rho!r}, {max_iterations!r}")
-    ladder = tuple(float(w) for w in gain_ladder)
-    if not ladder or not all(0.0 < w <= 1.0 for w in ladder) or not rung_rounds >= 1:
-        raise LmiInputError(f"gain_ladder must be non-empty weights in (0, 1] and rung_rounds >= 1, got "
-                            f"{ladder!r}, {rung_rounds!r}")
+    ladder = _rungs(gain_ladder)
+    if not rung_rounds >= 1:
+        raise LmiInputError(f"rung_rounds must be >= 1, got {rung_rounds!r}")
     subs, nbrs = validated(subsystems)
     scale = _scale_of(subs) if scale is None else float(scale)
     return _ladder(subs, nbrs, eps, rho, scale, max_iterations, ladder, rung_rounds)
+
+
+def _rungs(gain_ladder) -> tuple[tuple[float, float], ...]:
+    """The ladder as rungs (w, r); LmiInputError unless non-empty with w in (0, 1], r > 0."""
+    try:
+        ladder = tuple((float(g), 1.0) if np.ndim(g) == 0 else (float(g[0]), float(g[1])) for g in gain_ladder)
+        bad = not ladder or not all(0.0 < w <= 1.0 and r > 0.0 for w, r in ladder)
+    except (TypeError, ValueError, IndexError):
+        bad, ladder = True, gain_ladder
+    if bad:
+        raise LmiInputError(f"gain_ladder must be non-empty rungs (w, r) with w in (0, 1] and r > 0 (or numbers w), "
+                            f"got {ladder!r}")
+    return ladder
 
 
 def _ladder(subs: dict, nbrs: dict, eps: float, rho: float, scale: float, max_iterations: int,
             ladder: tuple, rung_rounds: int) -> DistributedDesign:
     """First design of every area, rung after rung of the gain ladder (see :func:`design_distributed`)."""
     spent: dict = {"rounds": 0, "times": {}, "cpu": {}}
-    for weight in ladder[:-1]:
+    for rung in ladder[:-1]:
         try:
             return _run_design(subs, nbrs, list(subs), None, eps, rho, scale,
-                               min(rung_rounds, max_iterations - spent["rounds"]), weight, spent)
+                               min(rung_rounds, max_iterations - spent["rounds"]), rung, spent)
         except LmiNumericalError:
             continue  # the next rung, with the rounds left
     try:
         return _run_design(subs, nbrs, list(subs), None, eps, rho, scale, max_iterations - spent["rounds"],
                            ladder[-1], spent)
     except LmiNumericalError as exc:
-        raise LmiNumericalError(f"{exc} (local gain weights tried: {ladder!r}; {spent['rounds']} rounds in "
-                                "all)") from exc
+        raise LmiNumericalError(f"{exc} (local gain rungs (w, r) tried: {ladder!r}; {spent['rounds']} rounds "
+                                "in all)") from exc
 
 
 def redesign(design: DistributedDesign, subsystems: Mapping, areas: Iterable,
@@ -442,7 +460,7 @@ def redesign(design: DistributedDesign, subsystems: Mapping, areas: Iterable,
     if unknown:
         raise LmiInputError(f"redesign: unknown subsystem(s) {unknown!r}")
     return _run_design(subs, nbrs, active, design, design.eps, design.rho, design.scale, max_iterations,
-                          design.gain_weight)
+                          (design.gain_weight, design.input_weight))
 
 
 def check_plug_in(design: DistributedDesign, subsystems: Mapping, label,
@@ -462,7 +480,7 @@ def check_plug_in(design: DistributedDesign, subsystems: Mapping, label,
     active = [lab for lab in subs if lab == label or lab in set(nbrs[label])]
     try:
         new = _run_design(subs, nbrs, active, design, design.eps, design.rho, design.scale, max_iterations,
-                          design.gain_weight)
+                          (design.gain_weight, design.input_weight))
     except (LmiInfeasibleError, LmiNumericalError) as exc:
         return PlugInDecision(False, f"refused: {exc}", tuple(active), None, time.perf_counter() - tic)
     if not new.network_level >= min_level:
@@ -497,7 +515,7 @@ def check_unplug(design: DistributedDesign, subsystems: Mapping, label,
                                       for k, v in design.subsystems.items() if k != label})
     try:
         new = _run_design(subs, nbrs, must, kept_design, design.eps, design.rho, design.scale, max_iterations,
-                          design.gain_weight)
+                          (design.gain_weight, design.input_weight))
     except (LmiInfeasibleError, LmiNumericalError) as exc:
         return PlugInDecision(False, f"the remaining network could not be certified: {exc}", tuple(must), None,
                               time.perf_counter() - tic)

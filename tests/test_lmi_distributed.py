@@ -276,32 +276,37 @@ def _dense_decrease(subs, design):
 
 def test_gain_ladder_certifies_where_the_plain_local_lqr_gains_fail():
     """17 areas of the M = 1000 network: the plain local LQR gains (the old design) find no
-    certified design in 100 rounds; the ladder's second rung (non-output weights 0.1) does."""
+    certified design in 100 rounds; the ladder's second rung (non-output weights 0.1, R x 0.1)
+    does, and so does the earlier second rung (0.1, 1) given as a number."""
     subs = _piece_of_the_m1000_network()
     assert len(subs) == 17
-    with pytest.raises(LmiNumericalError, match=r"stays infeasible.*gain weights tried: \(1\.0,\)"):
-        design_distributed(subs, gain_ladder=(1.0,))
+    with pytest.raises(LmiNumericalError, match=r"stays infeasible.*gain rungs \(w, r\) tried: \(\(1\.0, 1\.0\),\)"):
+        design_distributed(subs, gain_ladder=(1.0,), max_iterations=100)
     d = design_distributed(subs)
-    assert d.gain_weight == 0.1 and d.iterations > RUNG_ROUNDS  # the first rung was given up
-    assert d.certificate.passed, d.certificate.failures
-    assert d.certificate.decrease_ok and d.certificate.schur_ok
-    rel, rho = _dense_decrease(subs, d)  # the independent dense check of (1)
-    assert rel <= 1e-9 and rho < 1.0
-    # the gains are the weighted LQR gains, not the plain ones
+    assert (d.gain_weight, d.input_weight) == (0.1, 0.1) and d.iterations > RUNG_ROUNDS  # first rung given up
+    old_rung = design_distributed(subs, gain_ladder=(1.0, 0.1))
+    assert (old_rung.gain_weight, old_rung.input_weight) == (0.1, 1.0) and old_rung.certificate.passed
+    for design in (d, old_rung):
+        assert design.certificate.passed, design.certificate.failures
+        assert design.certificate.decrease_ok and design.certificate.schur_ok
+        rel, rho = _dense_decrease(subs, design)  # the independent dense check of (1)
+        assert rel <= 1e-9 and rho < 1.0
+    # the gains are the rung's LQR gains, not the plain ones
     scale = d.scale
     for a in (437, 323):
         plain = local_lqr(a, subs[a], scale)
         assert not np.allclose(d.K[a], plain)
         Qg = subs[a].Q.copy()
         Qg[1:, 1:] *= 0.1  # H picks the angle (state 0) and Q is diagonal
-        P = sla.solve_discrete_are(subs[a].A, subs[a].B, Qg / scale, subs[a].R / scale)
-        K = -np.linalg.solve(subs[a].R / scale + subs[a].B.T @ P @ subs[a].B, subs[a].B.T @ P @ subs[a].A)
+        R = 0.1 * subs[a].R
+        P = sla.solve_discrete_are(subs[a].A, subs[a].B, Qg / scale, R / scale)
+        K = -np.linalg.solve(R / scale + subs[a].B.T @ P @ subs[a].B, subs[a].B.T @ P @ subs[a].A)
         np.testing.assert_allclose(d.K[a], K, rtol=1e-10, atol=0)
 
 
 def test_gain_ladder_input_is_checked():
     subs = area_subsystems(pnsmpc.load_scenario("scenario1"))
-    for bad in ((), (0.0,), (1.0, 1.5)):
+    for bad in ((), (0.0,), (1.0, 1.5), ((0.1, 0.0),), ((0.1,),), ("a",)):
         with pytest.raises(LmiInputError, match="gain_ladder"):
             design_distributed(subs, gain_ladder=bad)
     with pytest.raises(LmiInputError, match="rung_rounds"):

@@ -152,7 +152,7 @@ def _result(design: DistributedDesign) -> DistributedTerminal:
 
 
 def distributed_terminal(network: Network, input_margin: np.ndarray | None = None, *,
-                         max_iterations: int = 100) -> DistributedTerminal:
+                         max_iterations: int = 150) -> DistributedTerminal:
     """Design and certify the block-diagonal terminal ingredients of a network, area by area.
 
     Raises
