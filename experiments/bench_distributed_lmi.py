@@ -30,8 +30,26 @@ __all__ = ["compare_scenarios", "measure_distributed", "measure_centralized"]
 MEMORY_CAP = 12 * 1024**3
 
 
-def measure_distributed(M: int, topology: str = "ring_chords", seed: int = 1, max_iterations: int = 150) -> dict:
-    """Design and certify the distributed terminal ingredients of one synthetic network."""
+def dense_check(design) -> dict:
+    """The assembled design checked densely (numpy), independently of the sparse certificate:
+    lambda_max of the decrease matrix (A+BK)'S(A+BK) - (1-eps)S + Q + K'RK and
+    lambda_min(S - (A+BK)'S(A+BK)), both relative to lambda_max(S), and the spectral radius of A+BK."""
+    from lmi._distributed_certificate import _assemble
+
+    A, B, K, S, Q, R = (np.asarray(m.toarray() if hasattr(m, "toarray") else m) for m in _assemble(design))
+    Acl = A + B @ K
+    top = Acl.T @ S @ Acl
+    s_max = float(np.linalg.eigvalsh(S)[-1])
+    D = top - (1.0 - design.eps) * S + Q + K.T @ R @ K
+    return {"dense_decrease_rel": float(np.linalg.eigvalsh(0.5 * (D + D.T))[-1]) / s_max,
+            "dense_schur_rel": float(np.linalg.eigvalsh(0.5 * ((S - top) + (S - top).T))[0]) / s_max,
+            "dense_spectral_radius": float(np.abs(np.linalg.eigvals(Acl)).max())}
+
+
+def measure_distributed(M: int, topology: str = "ring_chords", seed: int = 1, max_iterations: int = 150,
+                        dense: bool = False) -> dict:
+    """Design and certify the distributed terminal ingredients of one synthetic network
+    (``dense``: also :func:`dense_check`)."""
     from lmi.distributed import certify_global, design_distributed
     from pnsmpc.mpc.distributed_terminal import area_subsystems
     from pnsmpc.network.synthetic import synthetic_network
@@ -56,7 +74,8 @@ def measure_distributed(M: int, topology: str = "ring_chords", seed: int = 1, ma
             "certified": cert.passed,
             "min_pivot_decrease": cert.min_pivot_decrease, "min_pivot_schur": cert.min_pivot_schur,
             "local_min_eig": cert.local_min_eig, "min_eig_S": cert.min_eig_S,
-            "network_level": design.network_level, "peak_rss_mb": getrusage_peak_mb()}
+            "network_level": design.network_level, "peak_rss_mb": getrusage_peak_mb(),
+            **(dense_check(design) if dense else {})}
 
 
 def measure_centralized(M: int, topology: str = "ring_chords", seed: int = 1) -> dict:
@@ -111,9 +130,10 @@ def compare_scenarios() -> list[dict]:
     return rows
 
 
-def _child(kind: str, M: int, topology: str, seed: int, max_iterations: int) -> dict:
+def _child(kind: str, M: int, topology: str, seed: int, max_iterations: int, dense: bool = False) -> dict:
     cmd = [sys.executable, "-m", "experiments.bench_distributed_lmi", "--one", kind, str(M),
            "--topology", topology, "--seed", str(seed), "--max-iterations", str(max_iterations)]
+    cmd += ["--dense-check"] if dense else []
     out = subprocess.run(cmd, capture_output=True, text=True)
     lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
     if out.returncode != 0 or not lines:
@@ -148,12 +168,15 @@ def main(argv: list[str] | None = None) -> int:
                     help="only compare with the centralized block design on scenarios 1-3")
     ap.add_argument("--max-iterations", type=int, default=150, help="consensus rounds before giving up (default 150, design_distributed's)")
     ap.add_argument("--json", default=None, help="write the rows to this JSON file")
+    ap.add_argument("--dense-check", action="store_true",
+                    help="also check each design densely (numpy eigenvalues of the assembled matrices)")
     ap.add_argument("--one", nargs=2, metavar=("KIND", "M"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.one:
         kind, M = args.one[0], int(args.one[1])
         if kind == "distributed":
-            print(json.dumps(measure_distributed(M, args.topology, args.seed, args.max_iterations)))
+            print(json.dumps(measure_distributed(M, args.topology, args.seed, args.max_iterations,
+                                                 args.dense_check)))
         else:
             print(json.dumps(measure_centralized(M, args.topology, args.seed)))
         return 0
@@ -166,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     rows, central = [], []
     for M in args.sizes:
-        rows.append(_child("distributed", M, args.topology, args.seed, args.max_iterations))
+        rows.append(_child("distributed", M, args.topology, args.seed, args.max_iterations, args.dense_check))
         print(json.dumps(rows[-1]), flush=True)
         if args.centralized:
             central.append(_child("centralized", M, args.topology, args.seed, args.max_iterations))
