@@ -254,6 +254,21 @@ def test_without_a_soft_answer_the_soft_plan_is_shifted(monkeypatch):
     np.testing.assert_allclose(second.u, plan[ctrl._iu[1]:ctrl._iu[1] + pb.m], rtol=0, atol=1e-6)
 
 
+def test_soft_answer_must_keep_the_hard_constraints():
+    _, pb = _problem(load_scenario(2))
+    ctrl = SparseMpc(pb)
+    soft = ctrl.soft_qp()
+    x = np.zeros(pb.n)
+    x[0] = 0.5
+    g, d = ctrl.qp_data(x, np.zeros(pb.p))
+    got = soft.solve(g, d)
+    assert got.found and soft._hard_ok(got.z, d)  # the dynamics hold to rounding
+    assert not soft._hard_ok(got.z, d + 1e-6)  # a point off the dynamics by 1e-6 is refused
+    bad = got.z.copy()
+    bad[0] = pb.u_upper[0] + 1e-6  # u(0) beyond its hard bound
+    assert not soft._hard_ok(bad, d)
+
+
 def test_soft_qp_refuses_indices_outside_the_problem():
     H, C = np.eye(3), np.ones((1, 3))
     with pytest.raises(BoxQpDataError, match=r"soft_entries should index \[0, 3\) but holds 1..3"):

@@ -99,7 +99,7 @@ class CentralizedMpc:
             # small enough for the verified soft path: the plugin and the soft re-solve are
             # built now, not in the first step that needs them (4-5 ms on scenario 2)
             self.qp_solver.backend  # noqa: B018 (the property builds it)
-            self._soft = SoftQp(self.qp, tol=self.tol_verify, method=soft_method)
+            self._soft_qp()
         self.path_counts: dict[str, int] = {k: 0 for k in PATHS}
         self.status_counts: dict[str, int] = {}
         self._plan: np.ndarray | None = None
@@ -145,10 +145,14 @@ class CentralizedMpc:
             mult = {"lam_x": lam_x, "lam_a": lam_a, "mu": res.mu}
         return z, path, extras, mult
 
-    def _fallback(self, theta, load, reason: str, detail: str):
+    def _soft_qp(self) -> SoftQp:
+        """The soft re-solve, built on first need (at construction for small QPs)."""
         if self._soft is None:
             self._soft = SoftQp(self.qp, tol=self.tol_verify, method=self.soft_method)
-        soft = self._soft.solve(theta)
+        return self._soft
+
+    def _fallback(self, theta, load, reason: str, detail: str):
+        soft = self._soft_qp().solve(theta)
         extras = {"reason": reason, "detail": detail}
         if soft.found:
             z, max_slack = soft.z, soft.max_slack

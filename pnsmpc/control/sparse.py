@@ -299,8 +299,7 @@ class SparseMpc:
         """``(g, d)``: the linear term and the right-hand side of the QP at (x0, load)."""
         return self._G_l @ load, self._D_x @ x + self._D_l @ load
 
-    def _solve(self, x, load):
-        g, d = self.qp_data(x, load)
+    def _solve(self, g, d):
         return self._solve_schur(g, d) if self.solver is None else self._solve_plugin(g, d)
 
     def soft_qp(self, quadratic: float | None = None) -> SparseSoftQp:
@@ -321,19 +320,19 @@ class SparseMpc:
         terminal_rows = np.arange((pb.N - 1) * pb.n, pb.N * pb.n) if pb.terminal == "zero" else np.arange(0)
         return soft_entries, terminal_rows
 
-    def _soft_solve(self, x, load):
+    def _soft_solve(self, g, d):
         """The soft answer, or None above :data:`pnsmpc.settings.SPARSE_SOFT_MAX_VARIABLES`."""
         if self._soft is None:
             if self._soft_variables > SPARSE_SOFT_MAX_VARIABLES:
                 return None
             self._soft = self.soft_qp()
-        return self._soft.solve(*self.qp_data(x, load))
+        return self._soft.solve(g, d)
 
     # ------------------------------------------------------------------ public API
     def plan(self, x, load) -> tuple[np.ndarray, np.ndarray]:
         """Solve at ``(x, load)`` and return the verified predicted ``(X, U)``, shapes (N+1, n), (N, m)."""
         x, load = self._check_inputs(x, load)
-        ok, z, info = self._solve(x, load)
+        ok, z, info = self._solve(*self.qp_data(x, load))
         if not ok:
             raise MpcError(f"sparse QP ({self.solver_name}) has no verified solution: {info.get('detail')}")
         return self._unpack(z, x, load)
@@ -362,19 +361,21 @@ class SparseMpc:
         t0 = time.perf_counter()
         x, load = self._check_inputs(x, load)
         pb = self.problem
+        g, d = self.qp_data(x, load)
         if not (self._Eb @ load <= self._eb).all():
             ok, z, info = False, None, {"reason": "infeasible_load",
                                         "detail": "equilibrium (xO, uO) outside the bounds"}
         else:
-            ok, z, info = self._solve(x, load)
+            ok, z, info = self._solve(g, d)
+        terminal_active = False
         if ok and pb.terminal == "ellipsoid":
             dN = z[self._ix[-1]:] - pb.Ex @ load
             if dN @ (pb.S @ dN) > pb.level * (1.0 + TERMINAL_LEVEL_RTOL):
-                ok = False
+                ok, terminal_active = False, True
                 info.update(reason="solver_failed", detail="terminal_set_active: the QP optimum leaves X_f")
         soft = None
-        if not ok and not info.get("detail", "").startswith("terminal_set_active"):
-            soft = self._soft_solve(x, load)  # the soft problem drops X_f: no help when X_f is the trouble
+        if not ok and not terminal_active:
+            soft = self._soft_solve(g, d)  # the soft problem drops X_f: no help when X_f is the trouble
         if ok:
             status, path, u = "optimal", f"sparse_{self.solver_name}", z[:pb.m].copy()
             self._plan = np.array([z[i:i + pb.m] for i in self._iu])

@@ -14,7 +14,8 @@ condensed controller's verified soft answer). It is always feasible. It is solve
 Clarabel (interior point, native API, a fresh setup per solve: the updated setup took twice
 as long at 100 areas), to its tolerance and **not** KKT-verified, as the condensed
 controller's soft re-solve above :data:`pnsmpc.settings.SOFT_VERIFIED_MAX_VARIABLES`
-variables. About 0.5 s at 100 areas (10 000 variables), 6-7 ms on scenario 2.
+variables; its point is accepted only when it keeps the hard constraints (dynamics and
+input bounds) to :data:`pnsmpc.settings.VERIFY_TOL`. About 0.5 s at 100 areas (10 000 variables), 6-7 ms on scenario 2.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import scipy.sparse as sp
 from pnsmpc.qp.clarabel_solver import clarabel_settings
 from pnsmpc.qp.sparse_box import BoxQpDataError
 from pnsmpc.qp.soft import SoftSolution
-from pnsmpc.settings import SOFT_CLARABEL_TOL, SOFT_PENALTY, SOFT_QUADRATIC
+from pnsmpc.settings import SOFT_CLARABEL_TOL, SOFT_PENALTY, SOFT_QUADRATIC, VERIFY_TOL
 
 __all__ = ["SparseSoftQp"]
 
@@ -87,19 +88,33 @@ class SparseSoftQp:
         self._cones = [clarabel.ZeroConeT(D.size), clarabel.NonnegativeConeT(self._A.shape[0] - D.size)]
         self._b_fixed = (ub[soft_up], -lb[soft_lo], np.zeros(nS + nT), ub[hard_up], -lb[hard_lo])
         self._D, self._T, self._nS = D, T, nS
+        self._C_D, self._hard, self._lb_hard, self._ub_hard = C[D], hard, lb[hard], ub[hard]
         self._settings = clarabel_settings(tol=SOFT_CLARABEL_TOL)
 
     def solve(self, g: np.ndarray, d: np.ndarray) -> SoftSolution:
         """The soft optimum for the linear term ``g`` and right-hand side ``d`` of the hard QP:
-        ``z`` clipped to the hard bounds' round-off, ``max_slack``; not verified."""
+        ``z`` (its hard bounds' round-off clipped) and ``max_slack``. Not KKT-verified; found
+        only when Clarabel says ``Solved`` and the point keeps the dynamics and the hard
+        bounds (:meth:`_hard_ok`)."""
         b = np.concatenate((d[self._D], self._b_fixed[0], self._b_fixed[1], d[self._T], -d[self._T],
                             *self._b_fixed[2:]))
         q = np.concatenate((g, np.full(self._nS + self._T.size, self.rho)))
         res = clarabel.DefaultSolver(self._P, q, self._A, b, self._cones, self._settings).solve()
         v = np.array(res.x)
-        if res.status != clarabel.SolverStatus.Solved or not np.all(np.isfinite(v)):
+        if res.status != clarabel.SolverStatus.Solved or not np.all(np.isfinite(v)) or not self._hard_ok(v, d):
             return SoftSolution(False, None, np.inf, False)
-        return SoftSolution(True, v[:self.nz], float(v[self.nz:].max(initial=0.0)), False)
+        z = v[:self.nz].copy()
+        z[self._hard] = np.clip(z[self._hard], self._lb_hard, self._ub_hard)
+        return SoftSolution(True, z, float(v[self.nz:].max(initial=0.0)), False)
+
+    def _hard_ok(self, v: np.ndarray, d: np.ndarray) -> bool:
+        """Clarabel's point keeps the hard constraints (dynamics, hard bounds) to VERIFY_TOL
+        (times max(1, max|d|) for the dynamics): measured 1e-14 at 100 areas."""
+        z = v[:self.nz]
+        dyn = float(np.abs(self._C_D @ z - d[self._D]).max(initial=0.0))
+        zh = z[self._hard]
+        out = max(float(np.max(zh - self._ub_hard, initial=0.0)), float(np.max(self._lb_hard - zh, initial=0.0)))
+        return dyn <= VERIFY_TOL * max(1.0, float(np.abs(d).max(initial=0.0))) and out <= VERIFY_TOL
 
 
 def _select(idx: np.ndarray, n: int) -> sp.csr_matrix:

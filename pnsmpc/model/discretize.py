@@ -205,8 +205,6 @@ def dss_partition(continuous: PartitionedModel, Ts: float) -> PartitionedModel:
     """
     if continuous.kind != "continuous":
         raise ModelError(f"dss_partition: expected a partitioned model of kind 'continuous', found {continuous.kind!r}")
-    # One small exponential per area: OpenBLAS's threads only cost here, and on a loaded
-    # machine they made the M = 1000 Dss 30x slower (7.3 s instead of 0.2 s, same values).
     with threadpool_limits(limits=1, user_api="blas"):
         blocks = [_dss_block(b, Ts) for b in continuous.blocks]
     return PartitionedModel(tuple(blocks), "Dss", Ts)
