@@ -93,3 +93,20 @@ class TerminalDesignError(NetworkError):
 
 class ModelError(PnsmpcError, ValueError):
     """Model data of the wrong shape, kind or structure (names what was expected and found)."""
+
+
+class PlantError(PnsmpcError, RuntimeError):
+    """The plant could not advance: a simulation that diverged or stopped mid-run.
+
+    Attributes
+    ----------
+    time : float
+        Simulation time [s] at which the plant stopped.
+    detail : str
+        What went wrong (for an external simulator, its own message).
+    """
+
+    def __init__(self, time: float, detail: str) -> None:
+        self.time = float(time)
+        self.detail = detail
+        super().__init__(f"plant stopped at t = {self.time:g} s: {detail}")

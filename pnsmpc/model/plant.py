@@ -12,6 +12,8 @@ continuous-time system; the load changes at sample instants. The plants:
 
 from __future__ import annotations
 
+from typing import Protocol, runtime_checkable
+
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
@@ -20,6 +22,40 @@ from scipy.sparse.linalg import expm_multiply
 from pnsmpc.model.discretize import discretize
 from pnsmpc.errors import ModelError
 from pnsmpc.model.continuous import ContinuousModel, continuous_model
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """A plant that owns its state and is driven one sample at a time.
+
+    The closed loop (:func:`pnsmpc.simulate_closed_loop` with ``plant=`` such an object)
+    reads :meth:`measure` at each sample t, asks the controller for ``u(t)``, and calls
+    :meth:`advance`; a plant is used for one run. The measured state has the benchmark's
+    layout, four entries per area in the network's state order:
+    ``(dtheta_i, domega_i, dPm_i, dPv_i)``.
+
+    Attributes
+    ----------
+    name : str
+        What ran, stored in the records (e.g. ``"exact"``, ``"andes:kundur_full"``).
+    """
+
+    name: str
+
+    def measure(self) -> np.ndarray:
+        """The state x(t) the controllers see, shape ``(4 M,)``."""
+        ...
+
+    def advance(self, u: np.ndarray, load: np.ndarray) -> None:
+        """Hold ``u`` (shape ``(M,)``) over one sample with the areas' loads ``load`` (shape ``(M,)``).
+
+        Raises
+        ------
+        pnsmpc.errors.PlantError
+            When the simulation cannot advance (diverged, stopped); the message names the
+            time and the cause.
+        """
+        ...
 
 
 class ExactPlant:
