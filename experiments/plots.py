@@ -29,7 +29,7 @@ from matplotlib.figure import Figure
 
 from pnsmpc import Network, SimulationResult
 from pnsmpc.io.atomic import atomic_path
-from pnsmpc.model.area import STATES_PER_AREA
+from pnsmpc.network.layout import STATES_PER_AREA
 
 __all__ = ["MAX_WIDTH_PX", "build_figure", "plot_scenario", "tie_powers"]
 

@@ -43,7 +43,7 @@ def ranking_fields(result: SimulationResult | None, controller: Any, network: Ne
         return out
     spec = getattr(controller, "spec", None)
     out["guarantee"] = getattr(spec, "guarantee", "not stated")
-    out["design_info"] = getattr(spec, "design", "not stated")
+    out["design_info"] = getattr(spec, "design_scope", "not stated")
     out["max_constraint_violation"] = constraint_violation(result, network)
     c = result.communication
     if c is not None:

@@ -26,7 +26,9 @@ import numpy as np
 from experiments.paper import paper_values
 from experiments.progress import elapsed
 from experiments.ranking import ranking_fields, ranking_step_times
+from lmi import TerminalDesign
 from pnsmpc import Network, SimulationResult, make_controller, simulate_closed_loop
+from pnsmpc.factory import event_options
 from pnsmpc.network.events import network_at
 
 MPC_NAMES = ("full", "diag", "zero")
@@ -103,11 +105,7 @@ def _build(spec: ExperimentSpec) -> tuple[Any, list[str]]:
 
 def _event_options(spec: ExperimentSpec) -> dict | None:
     """A distributed kind's options for a network with events (local redesign), else None."""
-    from pnsmpc.distributed import registry
-
-    if spec.network.events and spec.controller in registry.KINDS:
-        return registry.event_options(spec.controller, spec.mpc)
-    return None
+    return event_options(spec.controller, spec.mpc) if spec.network.events else None
 
 
 def _rebuilder(spec: ExperimentSpec):
@@ -206,16 +204,21 @@ def _run(spec: ExperimentSpec) -> ExperimentOutcome:
     wall = time.perf_counter()
     net = spec.network
     try:
+        start = time.perf_counter()
         ctrl, caught = _build(spec)
+        build_time = time.perf_counter() - start
         record["solver"] = str(getattr(ctrl, "solver_name", spec.solver))  # the plugin "auto" chose
-        design = getattr(ctrl, "design", None)
-        timings.update(getattr(ctrl, "build_times", {}))
+        ctrl_spec = getattr(ctrl, "spec", None)  # a user's object may have none
+        design_time = ctrl_spec.design_time if ctrl_spec is not None else 0.0
+        timings.update(design_time=design_time, controller_build_time=build_time - design_time)
+        design = ctrl_spec.terminal if ctrl_spec is not None and isinstance(ctrl_spec.terminal, TerminalDesign) \
+            else None  # the whole network's LMI design (area-by-area and local designs have their own records)
         if design is not None:
             timings.update(lmi_compile_time=float(design.compile_time),
                            lmi_solve_time=float(design.solve_time))
         record["design"] = _design_info(spec, design, caught)
         start = time.perf_counter()
-        label = "" if getattr(ctrl, "spec", None) is not None else f"{spec.controller} MPC{spec.mpc}"  # user object
+        label = "" if ctrl_spec is not None else f"{spec.controller} MPC{spec.mpc}"  # user object
         result = simulate_closed_loop(net, ctrl, label=label, rebuild=_rebuilder(spec) if net.events else None)
         timings["simulation_time"] = time.perf_counter() - start
     except Exception as exc:  # a failed experiment is recorded, the sweep goes on

@@ -52,11 +52,19 @@ from experiments.runner import (
     failed_outcome,
     run_experiment,
 )
-from pnsmpc import (SCENARIO_NAMES, Network, NetworkError, NetworkFileError, PnsmpcError, load_scenario,
-                    read_network, save_mat)
-from pnsmpc.control.factory import formulation, supported_mpc
+from pnsmpc import (
+    SCENARIO_NAMES,
+    Network,
+    NetworkError,
+    NetworkFileError,
+    PnsmpcError,
+    load_scenario,
+    read_network,
+    save_mat,
+)
+from pnsmpc.control.preflight import check_network, overload_notes
+from pnsmpc.factory import formulation, supported_mpc
 from pnsmpc.network.scenarios import BUILTIN_NAMES
-from pnsmpc.io.preflight import check_network, overload_notes
 
 EXIT_CODES = """\
 exit codes:

@@ -49,8 +49,17 @@ gives the same S; the data cannot tell which one the benchmark used.
 
 from .certificate import Certificate, certify
 from .design import TerminalDesign, design_terminal
-from .distributed import (DistributedDesign, GlobalCertificate, PlugInDecision, Subsystem, certify_global,
-                          check_plug_in, check_unplug, design_distributed, redesign)
+from .distributed import (
+                          DistributedDesign,
+                          GlobalCertificate,
+                          PlugInDecision,
+                          Subsystem,
+                          certify_global,
+                          check_plug_in,
+                          check_unplug,
+                          design_distributed,
+                          redesign,
+)
 from .errors import LmiError, LmiInfeasibleError, LmiInputError, LmiNumericalError
 
 __all__ = [

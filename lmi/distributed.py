@@ -65,13 +65,24 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-import scipy.sparse as sp
 
-from ._distributed_local import (
-    LocalLmi, LocalProblems, Subsystem, area_level, coeffs, gamma_vector, local_lmi, local_lqr, local_min_eig,
-    sym, tie_keys, unview, validated, view,
-)
 from ._distributed_certificate import GlobalCertificate, certify_global, local_margins
+from ._distributed_local import (
+    LocalLmi,
+    LocalProblems,
+    Subsystem,
+    area_level,
+    coeffs,
+    gamma_vector,
+    local_lmi,
+    local_lqr,
+    local_min_eig,
+    sym,
+    tie_keys,
+    unview,
+    validated,
+    view,
+)
 from .errors import LmiInfeasibleError, LmiInputError, LmiNumericalError
 
 __all__ = [
@@ -98,7 +109,7 @@ CHECK_EVERY = 2
 #: weights scaled by w and R by r ((1, 1): plain LQR). The second rung certified synthetic
 #: networks in 4-12 rounds (ring + chords, M = 50 / 200 / 1000) and 8-68 (grid, M = 50 / 200 /
 #: 1000), where (0.1, 1) took 28-32 rounds on the rings and left the 1000-area grid infeasible
-#: (the joint problem of every local LMI has a Farkas certificate: experiments.diag_distributed_lmi)
+#: (the joint problem of every local LMI has a Farkas certificate: benchmarks.diag_distributed_lmi)
 GAIN_LADDER = ((1.0, 1.0), (0.1, 0.1))
 #: consensus rounds of each rung of the ladder but the last (which gets the rest)
 RUNG_ROUNDS = 40

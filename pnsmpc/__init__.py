@@ -13,19 +13,26 @@ The usual path from a network file to a result is three lines::
     result = pnsmpc.simulate_closed_loop(net, pnsmpc.make_controller(net, "D", "diag"))
 """
 
-from pnsmpc.model.discretize import DiscreteModel, discretize, discretize_by_integration
-from pnsmpc.errors import NetworkError, NetworkFileError, PnsmpcError, ResultFileError
-from pnsmpc.sim.metrics import eta_index, phi_index
+from pnsmpc.control.protocol import Controller, ControllerSpec, ControlStep
+from pnsmpc.errors import (
+                           ControllerConfigError,
+                           ControllerMismatchError,
+                           NetworkError,
+                           NetworkFileError,
+                           OutputWriteError,
+                           PnsmpcError,
+                           ResultFileError,
+                           TerminalDesignError,
+)
+from pnsmpc.factory import make_controller
 from pnsmpc.model.continuous import ContinuousModel, continuous_model
-from pnsmpc.io.netfile import read_network, write_network
+from pnsmpc.model.discretize import DiscreteModel, discretize, discretize_by_integration
+from pnsmpc.network.netfile import read_network, write_network
 from pnsmpc.network.network import Area, LoadStep, MpcSettings, Network, TieLine
-from pnsmpc.sim.results import SimulationResult, load_mat, save_mat
 from pnsmpc.network.scenarios import SCENARIO_NAMES, load_scenario
 from pnsmpc.sim.closed_loop import simulate_closed_loop
-from pnsmpc.control.protocol import ControlStep, Controller, ControllerSpec
-from pnsmpc.control.factory import make_controller
-from pnsmpc.errors import (ControllerConfigError, ControllerMismatchError, OutputWriteError,
-                           TerminalDesignError)
+from pnsmpc.sim.metrics import eta_index, phi_index
+from pnsmpc.sim.results import SimulationResult, load_mat, save_mat
 
 __all__ = [
     "ControlStep", "Controller", "ControllerConfigError", "ControllerMismatchError", "ControllerSpec",

@@ -9,12 +9,11 @@ import pytest
 import scipy.linalg
 
 import pnsmpc
-from pnsmpc import make_controller
+from pnsmpc import factory, make_controller
 from pnsmpc.control.centralized import CentralizedMpc
-from pnsmpc.control.factory import mpc_problem
-from pnsmpc.distributed import registry
 from pnsmpc.model.continuous import continuous_model
 from pnsmpc.model.discretize import discretize
+from pnsmpc.mpc.problem import mpc_problem
 from pnsmpc.network.events import Event, network_at
 from pnsmpc.network.network import TieLine
 
@@ -24,7 +23,7 @@ TIGHT = {"eps_primal": 1e-10, "eps_dual": 1e-10, "max_iterations": 5000}
 
 def admm(net, mpc: str, tight: bool = False):
     """admm for ``net`` at t = 0, with the options the sweep uses on a network with events."""
-    opts = dict(registry.event_options("admm", mpc) or {}, **(TIGHT if tight else {}))
+    opts = dict(factory.event_options("admm", mpc) or {}, **(TIGHT if tight else {}))
     return make_controller(network_at(net, 0), "Dss", mpc, controller="admm", options=opts)
 
 
@@ -53,7 +52,7 @@ def check_consistent(ctrl, after) -> None:
         assert ctrl.spec.S is None and all(a.S is None for a in ctrl.areas)
     else:
         np.testing.assert_array_equal(ctrl.spec.S, scipy.linalg.block_diag(*(a.S for a in ctrl.areas)))
-        dt = ctrl.distributed_terminal
+        dt = ctrl.spec.terminal
         assert dt.certificate.passed and tuple(dt.S) == after.area_ids
         for a_id, area in by_id(ctrl).items():
             np.testing.assert_array_equal(area.S, dt.S[a_id])
@@ -99,7 +98,7 @@ def centralized_reference(ctrl, after):
     if ctrl.spec.mpc == "zero":
         return make_controller(after, "Dss", "zero")
     model = discretize(continuous_model(after), "Dss", after.Ts)  # independent of the admm's local blocks
-    return CentralizedMpc(mpc_problem(after, model, ctrl.spec.S, ctrl.distributed_terminal.network_level))
+    return CentralizedMpc(mpc_problem(after, model, ctrl.spec.S, ctrl.spec.terminal.network_level))
 
 
 @pytest.mark.parametrize("mpc", ["zero", "diag"])
@@ -131,12 +130,12 @@ def test_a_plug_in_that_cannot_be_certified_is_refused_and_the_area_stays_out():
     strong = dataclasses.replace(net, ties=tuple(TieLine(t.between, 40.0) if 5 in t.between else t
                                                  for t in net.ties))
     ctrl = admm(strong, "diag")
-    areas, network, mailbox, design = list(ctrl.areas), ctrl.network, ctrl.mailbox, ctrl.distributed_terminal
+    areas, network, mailbox, design = list(ctrl.areas), ctrl.network, ctrl.mailbox, ctrl.spec.terminal
     out = ctrl.handle_event(PLUG, network_at(strong, 50))
     assert not out["accepted"] and out["redesigned"] == []
     assert out["reason"].startswith("refused") and "infeasible" in out["reason"]
     assert ctrl.areas == areas and all(a is b for a, b in zip(ctrl.areas, areas))  # nothing changed
-    assert ctrl.network is network and ctrl.mailbox is mailbox and ctrl.distributed_terminal is design
+    assert ctrl.network is network and ctrl.mailbox is mailbox and ctrl.spec.terminal is design
     res = pnsmpc.simulate_closed_loop(strong, admm(strong, "diag"))
     first, second = res.events
     assert (first["action"], first["area"], first["accepted"], first["redesigned"]) == ("plug_in", 5, False, [])
@@ -150,11 +149,11 @@ def test_diag_with_the_whole_network_lmi_redesigns_every_area_and_says_so():
     """The default (centralized) synthesis has no local redesign: every area's S_i is new, spec follows."""
     net = pnsmpc.load_scenario("pnp")
     ctrl = make_controller(network_at(net, 0), "Dss", "diag", controller="admm")
-    assert ctrl.spec.design == "whole network" and ctrl.design is not None
+    assert ctrl.spec.design_scope == "whole network" and ctrl.spec.terminal is not None
     at50 = network_at(net, 50)
     out = ctrl.handle_event(PLUG, at50)
     assert out["accepted"] and out["redesigned"] == [1, 2, 3, 4, 5] and "every area" in out["reason"]
-    design = ctrl.design
+    design = ctrl.spec.terminal
     assert design.certificate.passed and design.S.shape == (4 * at50.n_areas,) * 2
     np.testing.assert_array_equal(ctrl.spec.S, design.S)
     for i, area in enumerate(ctrl.areas):
@@ -165,7 +164,7 @@ def test_diag_with_the_whole_network_lmi_redesigns_every_area_and_says_so():
 @pytest.mark.parametrize("mpc", ["zero", "diag"])
 def test_a_load_beyond_an_input_bound_is_infeasible_load_as_in_the_centralized_controller(mpc):
     net = pnsmpc.load_scenario("scenario1")
-    ctrl = make_controller(net, "Dss", mpc, controller="admm", options=registry.event_options("admm", mpc))
+    ctrl = make_controller(net, "Dss", mpc, controller="admm", options=factory.event_options("admm", mpc))
     ref = make_controller(net, "Dss", "zero")
     x = np.full(net.n_states, 0.001)
     load = np.full(net.n_areas, 0.05)

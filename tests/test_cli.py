@@ -10,8 +10,8 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import two_area_toml
+
 from experiments import sweep
 from pnsmpc import __version__
 
@@ -179,7 +179,7 @@ def test_controller_flag(tmp_path, capsys, monkeypatch):
 def test_synthetic_unwritable_out_exits_2_without_traceback(tmp_path):
     (tmp_path / "plain").write_text("a file, not a folder")
     target = tmp_path / "plain" / "net.toml"
-    proc = subprocess.run([sys.executable, "-m", "pnsmpc.synthetic", "6", "--out", str(target)], cwd=ROOT,
+    proc = subprocess.run([sys.executable, "-m", "pnsmpc.network.synthetic", "6", "--out", str(target)], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr == f"python -m pnsmpc.network.synthetic: error: cannot write {target}: Not a directory\n"

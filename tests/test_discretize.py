@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 import scipy.linalg
-
 from conftest import EXPERIMENTS, SCENARIOS
-from pnsmpc.model.discretize import DiscreteModel, discretize, discretize_by_integration
+
 from pnsmpc.errors import PnsmpcError
 from pnsmpc.model.continuous import continuous_model
+from pnsmpc.model.discretize import DiscreteModel, discretize, discretize_by_integration
 from pnsmpc.model.plant import make_plant
 from pnsmpc.network.scenarios import load_scenario
 from pnsmpc.network.synthetic import synthetic_network

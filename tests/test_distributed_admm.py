@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import pnsmpc
-from pnsmpc.control.factory import make_controller
 from pnsmpc.control.protocol import STATUSES
 from pnsmpc.distributed.admm import AdmmMpc, AdmmOptions
+from pnsmpc.factory import make_controller
 from pnsmpc.network.synthetic import synthetic_network
 
 TIGHT = AdmmOptions(rho=1000.0, eps_primal=1e-11, eps_dual=1e-11, max_iterations=5000)
@@ -115,7 +115,7 @@ def test_area_terminal_reads_dense_and_by_id_designs_alike():
 
     net = pnsmpc.load_scenario("scenario3")
     ctrl = make_controller(net, "Dss", "diag", controller="admm")
-    dense = ctrl.design
+    dense = ctrl.spec.terminal
     rows = [slice(4 * i, 4 * i + 4) for i in range(net.n_areas)]
     by_id = SimpleNamespace(S={a: dense.S[r, r] for a, r in zip(net.area_ids, rows)},
                             K={a: dense.K[i:i + 1, r] for i, (a, r) in enumerate(zip(net.area_ids, rows))},

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 import pnsmpc
-from pnsmpc.control.factory import make_controller
+from pnsmpc import factory
 from pnsmpc.control.protocol import STATUSES
-from pnsmpc.distributed import registry
 from pnsmpc.distributed.partition import decentralized_area_model
 from pnsmpc.errors import ControllerConfigError
+from pnsmpc.factory import make_controller
 from pnsmpc.model.continuous import continuous_model
 
 
@@ -59,7 +59,7 @@ def test_registry_refuses_bad_requests():
         make_controller(net, "Dss", "zero", controller="admm", options={"rhoo": 1.0})
     with pytest.raises(ControllerConfigError, match="rounds"):
         make_controller(net, "Dss", "zero", controller="jacobi", options={"rounds": 0})
-    assert registry.supported_mpc("admm") == ("zero", "diag")
+    assert factory.supported_mpc("admm") == ("zero", "diag")
 
 
 @pytest.mark.parametrize("scenario", ["scenario1", "scenario2", "scenario3"])

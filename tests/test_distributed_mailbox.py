@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 import pnsmpc
-from pnsmpc.control.factory import make_controller
 from pnsmpc.distributed.common import make_mailbox
 from pnsmpc.distributed.mailbox import Mailbox, MailboxError
 from pnsmpc.errors import PnsmpcError
+from pnsmpc.factory import make_controller
 
 
 def test_refuses_a_non_neighbour_and_counts_nothing():

@@ -8,14 +8,23 @@ import numpy as np
 import pytest
 
 from experiments import sweep
-from pnsmpc.distributed import registry
+from pnsmpc import factory
+from pnsmpc.distributed.admm import AdmmMpc
+
+
+class _WithoutSpec:
+    """A user's controller need not carry a spec: ADMM behind an object that has only ``step``."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+
+    def step(self, x, load):
+        return self.inner.step(x, load)
 
 
 def user_admm(network, model, options):
     """A user's factory (loaded by the sweep as ``test_distributed_sweep:user_admm``)."""
-    ctrl = registry.build("admm", network, model, "zero")
-    del ctrl.spec  # a user's controller need not carry a spec
-    return ctrl
+    return _WithoutSpec(AdmmMpc(network, model))
 
 
 def _run(args, capsys):
@@ -64,5 +73,5 @@ def test_unsupported_mpc_for_a_controller_is_a_usage_error(tmp_path, capsys):
     rc, err = _run(["--scenario", "1", "--controller", "jacobi", "--mpc", "full", "--out", str(out)], capsys)
     assert rc == 2 and err.count("\n") == 1 and "Traceback" not in err
     assert not out.exists()
-    assert registry.supported_mpc("jacobi") == ("zero", "diag")
-    np.testing.assert_equal(sorted(registry.KINDS)[:3], ["admm", "decentralized", "jacobi"])
+    assert factory.supported_mpc("jacobi") == ("zero", "diag")
+    np.testing.assert_equal(sorted(factory.DISTRIBUTED_KINDS)[:3], ["admm", "decentralized", "jacobi"])

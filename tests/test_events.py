@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from pnsmpc.errors import NetworkError, NetworkFileError
-from pnsmpc.io.netfile import network_from_text, network_to_text, read_network, write_network
 from pnsmpc.network.events import active_areas, event_notes, network_at, presence, segments
+from pnsmpc.network.netfile import network_from_text, network_to_text, read_network, write_network
 from pnsmpc.network.scenarios import load_scenario
 
 AREA = """
@@ -272,7 +272,7 @@ def test_result_of_an_event_run_saves_and_loads(tmp_path):
 
 
 def test_centralized_controller_is_rebuilt_on_each_event():
-    from pnsmpc.control.factory import make_controller
+    from pnsmpc.factory import make_controller
 
     pnp = load_scenario("pnp")
     res = simulate_closed_loop(pnp, make_controller(network_at(pnp, 0), "Dss", "zero"))

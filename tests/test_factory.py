@@ -13,7 +13,7 @@ import pytest
 
 import pnsmpc
 from experiments.runner import ExperimentSpec, run_experiment
-from pnsmpc.control.factory import terminal_design
+from pnsmpc.mpc.terminal import terminal_design
 
 
 def _own_mpc_network(tmp_path):
@@ -56,14 +56,14 @@ def test_controller_uses_the_networks_mpc_settings(tmp_path):
     assert (spec.kind, spec.mpc, spec.N, spec.Q, spec.R) == ("centralized", "full", 5,
                                                              (400.0, 0.02, 0.01, 5.0), 3.0)
     assert spec.guarantee == "recursive feasibility and asymptotic stability (terminal set)"
-    assert spec.design == "whole network"
+    assert spec.design_scope == "whole network"
     assert ctrl.problem.N == 5
     np.testing.assert_array_equal(ctrl.problem.Q, net.Q_matrix())
     np.testing.assert_array_equal(ctrl.problem.R, net.R_matrix())
     np.testing.assert_array_equal(ctrl.problem.u_upper, net.u_max)
     np.testing.assert_array_equal(ctrl.problem.x_upper[0::4], net.theta_max)
-    assert ctrl.design.certificate.passed
-    np.testing.assert_array_equal(ctrl.problem.S, 0.5 * (ctrl.design.S + ctrl.design.S.T))
+    assert ctrl.spec.terminal.certificate.passed
+    np.testing.assert_array_equal(ctrl.problem.S, 0.5 * (ctrl.spec.terminal.S + ctrl.spec.terminal.S.T))
     assert pnsmpc.make_controller(net, "D").spec.guarantee == (
         "recursive feasibility and asymptotic stability (zero terminal constraint)")
 
@@ -179,8 +179,9 @@ def test_readme_uses_public_names_only():
 def test_large_zero_terminal_network_gets_the_sparse_formulation():
     # 12 areas = 48 states: the sparse formulation (choose_formulation); same closed loop as condensed
     from pnsmpc.control.centralized import CentralizedMpc
-    from pnsmpc.control.factory import formulation, mpc_problem
     from pnsmpc.control.sparse import SparseMpc
+    from pnsmpc.factory import formulation
+    from pnsmpc.mpc.problem import mpc_problem
     from pnsmpc.network.synthetic import synthetic_network
 
     net = synthetic_network(12, seed=1, Tsim=40)
@@ -201,11 +202,11 @@ def test_centralized_options_are_the_controllers_keywords():
     import inspect
 
     from pnsmpc.control.centralized import CentralizedMpc
-    from pnsmpc.control.factory import CENTRALIZED_OPTIONS
+    from pnsmpc.factory import CENTRALIZED_OPTIONS
 
     params = inspect.signature(CentralizedMpc.__init__).parameters
     keyword_only = {n for n, p in params.items() if p.kind is inspect.Parameter.KEYWORD_ONLY}
-    assert set(CENTRALIZED_OPTIONS) == keyword_only
+    assert set(CENTRALIZED_OPTIONS) == keyword_only - {"spec"}  # spec: what make_controller built it from
     net = pnsmpc.load_scenario("scenario1")
     ctrl = pnsmpc.make_controller(net, "D", options={"cache_size": 3, "tol": 1e-9})
     assert ctrl.tol_verify == 1e-9

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from conftest import SCENARIOS
 from scipy.sparse.csgraph import connected_components
 
-from conftest import SCENARIOS
 from pnsmpc import NetworkError, continuous_model, discretize, load_scenario, read_network, write_network
 from pnsmpc.errors import PnsmpcError
 from pnsmpc.model.discretize import zoh

@@ -5,8 +5,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
-
 from conftest import SCENARIOS
+
 from pnsmpc.model.area import area_function
 from pnsmpc.model.continuous import continuous_model, network_rhs
 from pnsmpc.network.network import Area, Network, TieLine

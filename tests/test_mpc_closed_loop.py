@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from pnsmpc.control.centralized import CentralizedMpc
-from pnsmpc.control.cvxpy_reference import ClarabelMpc
 from pnsmpc.mpc.problem import MpcProblem
+from support.cvxpy_reference import ClarabelMpc
 
 DATA = np.load(Path(__file__).resolve().parent / "data" / "hycon2_reference.npz")
 U_MAX = {"scenario1": (0.5, 0.65, 0.65, 0.55), "scenario2": (0.5, 0.65, 0.65, 0.55, 0.5),

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from pnsmpc.control.centralized import CentralizedMpc
-from pnsmpc.control.cvxpy_reference import ClarabelMpc
 from pnsmpc.errors import PnsmpcError
 from pnsmpc.mpc.problem import MpcProblem, MpcProblemError, SolverNotSupportedError
-from pnsmpc.control.opti_reference import OptiReferenceMpc
+from support.cvxpy_reference import ClarabelMpc
+from support.opti_reference import OptiReferenceMpc
 
 DATA = np.load(Path(__file__).resolve().parent / "data" / "hycon2_reference.npz")
 U_MAX2 = (0.5, 0.65, 0.65, 0.55, 0.5)

@@ -7,7 +7,7 @@ import re
 import pytest
 
 from pnsmpc.errors import NetworkError, NetworkFileError
-from pnsmpc.io.netfile import network_from_text, network_to_text, read_network, write_network
+from pnsmpc.network.netfile import network_from_text, network_to_text, read_network, write_network
 from pnsmpc.network.scenarios import SCENARIO_NAMES, load_scenario
 
 GOOD = """

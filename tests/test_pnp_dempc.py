@@ -23,10 +23,10 @@ from pnsmpc.sim.closed_loop import simulate_closed_loop
 
 
 def controller(net):
-    return PnpDempc(net, discretize(continuous_model(net), "Dss", net.Ts), "diag")
+    return PnpDempc(net, discretize(continuous_model(net), "Dss", net.Ts))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def designed(number):
     """A controller of scenario ``number`` whose designs the tests only read (built once)."""
     net = load_scenario(number)

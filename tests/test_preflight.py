@@ -1,4 +1,4 @@
-"""pnsmpc.io.preflight and the terminal design's refusals, in network terms."""
+"""pnsmpc.control.preflight and the terminal design's refusals, in network terms."""
 
 from __future__ import annotations
 
@@ -10,10 +10,16 @@ import numpy as np
 import pytest
 
 import pnsmpc
-from pnsmpc.control.factory import _in_network_terms
+from pnsmpc.control.preflight import (
+    check_centralized,
+    check_network,
+    condensed_qp_bytes,
+    overload_notes,
+    trace_nonfinite,
+    trajectory_bytes,
+)
 from pnsmpc.errors import NetworkError, TerminalDesignError
-from pnsmpc.io.preflight import (check_centralized, check_network, condensed_qp_bytes, overload_notes,
-                                 trace_nonfinite, trajectory_bytes)
+from pnsmpc.mpc.terminal import _in_network_terms
 
 
 def scenario1_with(area: int = 2, **fields):

@@ -182,9 +182,9 @@ def test_exogenous_input_shape_is_checked_before_any_work():
 @pytest.mark.parametrize("cls", ["SparseMpc", "ClarabelMpc"])
 def test_formulations_without_exogenous_input_refuse_one(cls):
     """The sparse formulation and the cvxpy reference do not model W w(k): refused, not ignored."""
-    from pnsmpc.control.cvxpy_reference import ClarabelMpc
     from pnsmpc.control.sparse import SparseMpc
     from pnsmpc.mpc.problem import MpcProblemError
+    from support.cvxpy_reference import ClarabelMpc
 
     make = {"SparseMpc": SparseMpc, "ClarabelMpc": ClarabelMpc}[cls]
     with pytest.raises(MpcProblemError, match=r"W has shape \(20, 2\) but should be \(20, 0\)"):
@@ -333,7 +333,7 @@ def test_soft_resolve_is_verified_and_agrees_with_clarabel():
 @pytest.mark.parametrize("mpc", ["MPCzero", "MPCfull"])
 def test_exogenous_input_equals_the_opti_reference(mpc):
     # a second, independent formulation: casadi.Opti written from the problem statement
-    from pnsmpc.control.opti_reference import OptiReferenceMpc
+    from support.opti_reference import OptiReferenceMpc
 
     rng = np.random.default_rng(8)
     W = np.zeros((20, 2))

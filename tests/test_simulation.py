@@ -6,16 +6,16 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-
 from conftest import EXPERIMENTS
-from pnsmpc.model.discretize import discretize
+
 from pnsmpc.errors import ResultFileError
-from pnsmpc.sim.metrics import eta_index, phi_index
 from pnsmpc.model.continuous import continuous_model
+from pnsmpc.model.discretize import discretize
 from pnsmpc.model.plant import ExactPlant, IntegratorPlant
-from pnsmpc.sim.results import load_mat, save_mat
 from pnsmpc.network.scenarios import load_scenario
 from pnsmpc.sim.closed_loop import simulate_closed_loop
+from pnsmpc.sim.metrics import eta_index, phi_index
+from pnsmpc.sim.results import load_mat, save_mat
 
 
 @dataclass

@@ -10,11 +10,11 @@ import pytest
 
 from pnsmpc import continuous_model, discretize, load_scenario
 from pnsmpc.control.centralized import CentralizedMpc
-from pnsmpc.control.factory import make_controller
+from pnsmpc.factory import make_controller
 from pnsmpc.mpc.problem import MpcProblem, SolverNotSupportedError
 from pnsmpc.qp import soft_daqp
 from pnsmpc.qp.parametric import ParametricQp, QpDataError
-from pnsmpc.qp.soft import SoftQp, soften
+from pnsmpc.qp.soft import SoftQp
 from pnsmpc.qp.soft_daqp import DaqpSoftSolver
 from pnsmpc.qp.soft_dual import SoftDualSolver
 from pnsmpc.settings import VERIFY_TOL

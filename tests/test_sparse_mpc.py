@@ -13,15 +13,15 @@ import numpy as np
 import pytest
 
 from pnsmpc import continuous_model, discretize, load_scenario
-from pnsmpc.control.centralized import CentralizedMpc
 from pnsmpc.control import sparse as sparse_module
+from pnsmpc.control.centralized import CentralizedMpc
 from pnsmpc.control.sparse import SparseMpc, choose_formulation
 from pnsmpc.control.sparse_soft import SparseSoftQp
-from pnsmpc.qp.sparse_box import BoxQpDataError, KktFactorError, SparseBoxQp
 from pnsmpc.io.native import native_stdout_silenced
 from pnsmpc.mpc.problem import MpcError, MpcProblem, SolverNotSupportedError
 from pnsmpc.network.synthetic import synthetic_network
 from pnsmpc.qp.soft import SoftSolution
+from pnsmpc.qp.sparse_box import BoxQpDataError, KktFactorError, SparseBoxQp
 from pnsmpc.settings import VERIFY_TOL
 
 

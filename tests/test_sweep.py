@@ -14,8 +14,8 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import two_area_toml
+
 from experiments import runner, sweep
 from pnsmpc import load_mat
 
@@ -161,7 +161,7 @@ def test_small_network_rerun_and_jobs_identical(small_net, tmp_path, capsys):
 
 def test_failed_experiment_recorded_others_run(small_net, tmp_path, capsys, monkeypatch):
     from lmi.errors import LmiInfeasibleError
-    from pnsmpc.control import factory
+    from pnsmpc import factory
 
     real = factory.terminal_design
 

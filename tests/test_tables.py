@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiments import report, sweep
+from experiments import sweep
 from experiments.paper import PAPER_ETA, PAPER_PHI
 from pnsmpc import continuous_model, discretize, load_mat, load_scenario, simulate_closed_loop
 
@@ -77,7 +77,7 @@ def test_mpczero_vs_reference(records, reference, key):
 
 def _eta_with_reference_S(reference, key) -> float:
     from pnsmpc.control.centralized import CentralizedMpc
-    from pnsmpc.control.factory import mpc_problem
+    from pnsmpc.mpc.problem import mpc_problem
 
     s, d, _ = key
     net = load_scenario(s)

@@ -80,7 +80,7 @@ def test_large_sparse_block_design_uses_chordal_decomposition_and_is_certified()
     # Clarabel's chordal decomposition is on; the answer is still certified and block-diagonal
     from lmi._sdp import CHORDAL_MIN_STATES
     from pnsmpc import continuous_model, discretize
-    from pnsmpc.control.factory import terminal_design
+    from pnsmpc.mpc.terminal import terminal_design
     from pnsmpc.network.synthetic import synthetic_network
 
     net = synthetic_network(10, seed=0)

@@ -13,7 +13,7 @@ and summarizes eta and Phi per scenario and controller. Modules by concern:
 - :mod:`experiments.montecarlo.summary`, :mod:`experiments.montecarlo.plots`,
   :mod:`experiments.montecarlo.replay`: statistics, plots, worst runs and their replay;
 - :mod:`experiments.montecarlo.cli`: the command line;
-- :mod:`experiments.montecarlo.bench`: throughput and overhead measurements.
+- :mod:`benchmarks.montecarlo`: throughput and overhead measurements.
 
 This ``__init__`` imports nothing, so that ``python -m experiments.montecarlo`` can make
 BLAS single-threaded before numpy is loaded (see :mod:`experiments.montecarlo.__main__`).

@@ -36,8 +36,8 @@ from experiments.montecarlo.summary import markdown, safe_name, summarize, write
 from experiments.montecarlo.task import StudyConfig, controller_for
 from experiments.sweep import OneLineErrorParser
 from lmi.errors import LmiError
-from pnsmpc.control.factory import MPC_NAMES
 from pnsmpc.errors import PnsmpcError
+from pnsmpc.factory import MPC_NAMES
 from pnsmpc.model.discretize import SCHEMES
 from pnsmpc.network.scenarios import SCENARIO_NAMES
 

@@ -113,7 +113,7 @@ def design_network(network: Network, load_max: float) -> Network:
     """The nominal network the controllers are built on, with an envelope of the drawn loads.
 
     Its load steps put every area at ``load_max`` from sample 0, so a terminal design's
-    input margin (each area's largest ``|dP_L|``, see :func:`pnsmpc.control.factory.terminal_design`)
+    input margin (each area's largest ``|dP_L|``, see :func:`pnsmpc.mpc.terminal.terminal_design`)
     covers every load a run can draw. The load profile plays no other part in the design.
     """
     steps = tuple(LoadStep(time=0, area=i, level=float(load_max)) for i in network.area_ids)

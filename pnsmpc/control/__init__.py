@@ -1,5 +1,5 @@
-"""Controllers: the protocol every controller implements (:mod:`~pnsmpc.control.protocol`), the
-one factory from a network to a controller (:mod:`~pnsmpc.control.factory`), the centralized MPC
-(:mod:`~pnsmpc.control.centralized`), the sparse formulation for large networks
-(:mod:`~pnsmpc.control.sparse`, :mod:`~pnsmpc.qp.sparse_box`) and reference formulations
-(:mod:`~pnsmpc.control.opti_reference`, :mod:`~pnsmpc.control.cvxpy_reference`)."""
+"""Controllers of the whole network: the protocol every controller implements
+(:mod:`~pnsmpc.control.protocol`), the centralized MPC (:mod:`~pnsmpc.control.centralized`),
+the sparse formulation for large networks (:mod:`~pnsmpc.control.sparse`, on
+:mod:`~pnsmpc.qp.sparse_box`) and the refusals before work (:mod:`~pnsmpc.control.preflight`).
+:func:`pnsmpc.make_controller` (:mod:`pnsmpc.factory`) builds every kind."""

@@ -39,14 +39,20 @@ import time
 
 import numpy as np
 
-from pnsmpc.control.protocol import ControlStep
+from pnsmpc.control.protocol import ControllerSpec, ControlStep
 from pnsmpc.mpc.condensed import build_condensed
 from pnsmpc.mpc.problem import MpcError, MpcProblem, SolverNotSupportedError
-from pnsmpc.qp.soft import SOFT_METHODS, SoftQp
 from pnsmpc.mpc.socp import EllipsoidSocp
+from pnsmpc.qp.soft import SOFT_METHODS, SoftQp
 from pnsmpc.qp.verified import VerifiedQpSolver
-from pnsmpc.settings import (DEFAULT_QP_SOLVER, LAW_CACHE_SIZE, MAX_LAW_TRIES, SOFT_VERIFIED_MAX_VARIABLES,
-                             TERMINAL_LEVEL_RTOL, VERIFY_TOL)
+from pnsmpc.settings import (
+    DEFAULT_QP_SOLVER,
+    LAW_CACHE_SIZE,
+    MAX_LAW_TRIES,
+    SOFT_VERIFIED_MAX_VARIABLES,
+    TERMINAL_LEVEL_RTOL,
+    VERIFY_TOL,
+)
 
 __all__ = ["CentralizedMpc", "DEFAULT_SOLVER", "PATHS"]
 
@@ -67,6 +73,9 @@ class CentralizedMpc:
         Of the :class:`~pnsmpc.qp.verified.VerifiedQpSolver`.
     soft_method : {"auto", "dual", "layer", "clarabel"}
         How the soft re-solve is solved (:class:`pnsmpc.qp.soft.SoftQp`).
+    spec : ControllerSpec, optional
+        What the controller was built from (:func:`pnsmpc.make_controller` gives it);
+        :func:`pnsmpc.simulate_closed_loop` records it.
 
     Raises
     ------
@@ -77,12 +86,14 @@ class CentralizedMpc:
 
     def __init__(self, problem: MpcProblem, solver: str = "auto", *, cache_size: int = LAW_CACHE_SIZE,
                  max_map_tries: int = MAX_LAW_TRIES, tol: float = VERIFY_TOL,
-                 solver_options: dict | None = None, soft_method: str = "auto"):
+                 solver_options: dict | None = None, soft_method: str = "auto",
+                 spec: ControllerSpec | None = None) -> None:
         if not isinstance(problem, MpcProblem):
             raise MpcError(f"problem should be an MpcProblem, not {type(problem).__name__}")
         if soft_method not in SOFT_METHODS:
             raise SolverNotSupportedError(f"soft_method is {soft_method!r} but should be one of {SOFT_METHODS}")
         self.problem = pb = problem
+        self.spec = spec
         self.condensed = build_condensed(problem)
         self.qp = self.condensed.qp
         self.qp_solver = VerifiedQpSolver(self.qp, solver, cache_size=cache_size,

@@ -98,8 +98,15 @@ class ControllerSpec:
         Terminal weight (None for ``"zero"``).
     guarantee : str
         The stability / feasibility certificate of the scheme, or ``"none"``.
-    design : str
+    design_scope : str
         What each area's design uses: ``"whole network"``, ``"neighbours"`` or ``"own model"``.
+    terminal : object or None
+        The terminal design the controller runs with: an ``lmi.TerminalDesign`` (full or
+        block-diagonal S of the whole network), a
+        :class:`pnsmpc.mpc.distributed_terminal.DistributedTerminal` (area by area), a
+        controller's own local design, or None (``"zero"``).
+    design_time : float
+        Wall time of the terminal design [s] (0 for ``"zero"``).
     """
 
     kind: str
@@ -110,7 +117,9 @@ class ControllerSpec:
     R: float
     S: object = None
     guarantee: str = "none"
-    design: str = "whole network"
+    design_scope: str = "whole network"
+    terminal: object = field(default=None, compare=False, repr=False)
+    design_time: float = field(default=0.0, compare=False)
 
     @property
     def label(self) -> str:

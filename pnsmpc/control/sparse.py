@@ -62,10 +62,10 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from pnsmpc.control.protocol import ControlStep
+from pnsmpc.control.protocol import ControllerSpec, ControlStep
 from pnsmpc.control.sparse_soft import SparseSoftQp
-from pnsmpc.qp.sparse_box import SparseBoxQp, box_qp_kkt_residual
 from pnsmpc.mpc.problem import MpcError, MpcProblem, MpcProblemError, SolverNotSupportedError
+from pnsmpc.qp.sparse_box import SparseBoxQp, box_qp_kkt_residual
 from pnsmpc.settings import SPARSE_SOFT_MAX_VARIABLES, TERMINAL_LEVEL_RTOL, VERIFY_TOL
 
 __all__ = ["CONDENSED_MAX_STATES", "SPARSE_SOLVERS", "SparseMpc", "choose_formulation"]
@@ -205,13 +205,15 @@ class SparseMpc:
         Start from the previous step's active set (``"schur"``) or primal/dual solution.
     tol : float
         Verification tolerance of an ``"optimal"`` step.
+    spec : ControllerSpec, optional
+        What the controller was built from (:func:`pnsmpc.make_controller` gives it).
 
     ``step(x, load)`` returns a :class:`pnsmpc.control.protocol.ControlStep`; ``extras`` has
     ``kkt`` (worst verified residual), ``iterations`` and, when not optimal, ``reason``.
     """
 
     def __init__(self, problem: MpcProblem, solver: str = "schur", *, solver_options: dict | None = None,
-                 warm_start: bool = True, tol: float = VERIFY_TOL) -> None:
+                 warm_start: bool = True, tol: float = VERIFY_TOL, spec: ControllerSpec | None = None) -> None:
         if not isinstance(problem, MpcProblem):
             raise MpcError(f"problem should be an MpcProblem, not {type(problem).__name__}")
         key = str(solver).lower()
@@ -224,6 +226,7 @@ class SparseMpc:
             raise MpcProblemError(f"SparseMpc does not take an exogenous input; W has shape {problem.W.shape} "
                                   f"but should be ({problem.n}, 0)")
         self.problem = pb = problem
+        self.spec = spec
         self.solver_name = key
         self.warm_start = bool(warm_start)
         self.tol = float(tol)

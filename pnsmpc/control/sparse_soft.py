@@ -25,8 +25,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from pnsmpc.qp.clarabel_solver import clarabel_settings
-from pnsmpc.qp.sparse_box import BoxQpDataError
 from pnsmpc.qp.soft import SoftSolution
+from pnsmpc.qp.sparse_box import BoxQpDataError
 from pnsmpc.settings import SOFT_CLARABEL_TOL, SOFT_PENALTY, SOFT_QUADRATIC, VERIFY_TOL
 
 __all__ = ["SparseSoftQp"]

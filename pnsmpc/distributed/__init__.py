@@ -4,4 +4,4 @@ load and tie-line flow and what its neighbours send it through the neighbour-onl
 communication), :mod:`~pnsmpc.distributed.jacobi` (non-cooperative),
 :mod:`~pnsmpc.distributed.admm` (cooperative consensus ADMM on P^N) and
 :mod:`~pnsmpc.distributed.pnp_dempc` (plug-and-play tube MPC); built by
-:mod:`~pnsmpc.distributed.registry` (through :func:`pnsmpc.make_controller`)."""
+:func:`pnsmpc.make_controller`."""

@@ -43,7 +43,7 @@ Terminal ingredients
 ``zero``: x_i(N) = x_i^O in each local QP (separable, exactly the centralized MPCzero).
 
 ``diag``: the block-diagonal ``S = diag(S_i)`` and ``K = diag(K_i)`` of the certified
-MPCdiag design (:func:`pnsmpc.control.factory.terminal_design`), terminal cost
+MPCdiag design (:func:`pnsmpc.mpc.terminal.terminal_design`), terminal cost
 ``|x_i(N)-x_i^O|^2_{S_i}`` in each local QP and LOCAL terminal sets
 ``X_i(c_i) = {d_i : d_i'S_i d_i <= c_i}`` whose levels satisfy ``sum_i c_i <= 1`` (initially
 ``c_i = level/M``; level 1 for the MPCdiag design; with the area-by-area synthesis of
@@ -79,19 +79,33 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from pnsmpc.distributed.common import (LocalSettings, check_measurement, equilibrium_outside, local_settings,
-                                       make_mailbox, shift, step_result)
+from pnsmpc.distributed.common import (
+    LocalSettings,
+    check_measurement,
+    distributed_spec,
+    equilibrium_outside,
+    local_settings,
+    make_mailbox,
+    shift,
+    step_result,
+)
 from pnsmpc.distributed.local_qp import LocalModel, LocalSolver, build_local_qp
 from pnsmpc.distributed.mailbox import Mailbox
 from pnsmpc.distributed.partition import AreaBlocks, partition_dss
 from pnsmpc.errors import ControllerConfigError
 from pnsmpc.model.discretize import DiscreteModel
+from pnsmpc.network.layout import STATES_PER_AREA as NX
 from pnsmpc.network.network import Network
 
 __all__ = ["AdmmOptions", "AdmmArea", "AdmmMpc"]
 
-NX = 4
 TERMINAL_SYNTHESES = ("centralized", "distributed")
+GUARANTEES = {
+    "zero": "MPCzero's (recursive feasibility, asymptotic stability) on steps where ADMM converged; "
+            "other steps are reported",
+    "diag": "MPCdiag's with local terminal sets (levels sum <= 1) on steps where ADMM converged; "
+            "other steps are reported",
+}
 
 
 def area_terminal(design, network: Network) -> tuple[list, list, float]:
@@ -128,7 +142,7 @@ class AdmmOptions:
         dual steps use ``alpha * x + (1 - alpha) * tbar_previous``; 1 is plain ADMM.
     terminal_synthesis : {"centralized", "distributed"}
         ``diag`` only: block-diagonal S, K from the whole network's LMI
-        (:func:`pnsmpc.control.factory.terminal_design`) or from the area-by-area synthesis
+        (:func:`pnsmpc.mpc.terminal.terminal_design`) or from the area-by-area synthesis
         :func:`pnsmpc.mpc.distributed_terminal.distributed_terminal`.
     """
 
@@ -305,13 +319,22 @@ class AdmmMpc:
     model : DiscreteModel
         The Dss model (refused otherwise).
     options : AdmmOptions, optional
-    design : lmi.TerminalDesign, optional
+    design : lmi.TerminalDesign or DistributedTerminal, optional
         Block-diagonal terminal ingredients (``diag``); None for ``zero``.
+    design_time : float
+        Wall time the design took [s], recorded in :attr:`spec`.
+
+    Attributes
+    ----------
+    spec : ControllerSpec
+        What the controller runs with (updated by :meth:`handle_event`).
     """
 
     def __init__(self, network: Network, model: DiscreteModel, options: AdmmOptions | None = None,
-                 design=None) -> None:
+                 design=None, *, design_time: float = 0.0) -> None:
         self.options = AdmmOptions() if options is None else options
+        self.spec = distributed_spec("admm", network, model, design, design_time,
+                                     GUARANTEES["zero" if design is None else "diag"], "neighbours")
         self.network, self.model = network, model
         self.settings = local_settings(network)
         blocks = partition_dss(model, network)
@@ -362,8 +385,8 @@ class AdmmMpc:
                                                                                         network_after))
                   for a in network_after.area_ids}
         model = ev.dss_model([blocks[a] for a in network_after.area_ids], network_after)
-        synthesis = "distributed" if getattr(self, "distributed_terminal", None) is not None else "centralized"
-        current = getattr(self, "distributed_terminal", None) or getattr(self, "design", None)
+        current = self.spec.terminal
+        synthesis = "distributed" if current is not None and isinstance(current.S, dict) else "centralized"
         term = ev.terminal_after(current, synthesis, event.action, event.area, network_after, model)
         if event.action == "plug_in" and not term.accepted:
             reason = term.reason if term.reason.startswith("refused") else f"refused: {term.reason}"
@@ -400,18 +423,8 @@ class AdmmMpc:
             areas.append(area)
         self.areas = areas
         self.mailbox = make_mailbox(after)
-        self._record_design(term.design, model, Ss)
-
-    def _record_design(self, design, model: DiscreteModel, Ss: list) -> None:
-        """``design`` / ``distributed_terminal`` and ``spec`` (model, S) after an event."""
-        if design is not None and isinstance(design.S, dict):
-            self.distributed_terminal = design
-        elif design is not None:
-            self.design = design
-        spec = getattr(self, "spec", None)
-        if spec is not None:
-            S = None if design is None else scipy.linalg.block_diag(*Ss)
-            self.spec = dataclasses.replace(spec, model=model, S=S)
+        S = None if term.design is None else scipy.linalg.block_diag(*Ss)
+        self.spec = dataclasses.replace(self.spec, model=model, S=S, terminal=term.design)
 
     @staticmethod
     def _event_reason(event, changed, term) -> str:

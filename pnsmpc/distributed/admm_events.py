@@ -33,10 +33,10 @@ import numpy as np
 from lmi import LmiError
 from pnsmpc.distributed.partition import AreaBlocks, PartitionError
 from pnsmpc.errors import PnsmpcError
-from pnsmpc.model.area import STATES_PER_AREA, THETA
 from pnsmpc.model.discretize import DiscreteModel
 from pnsmpc.model.partitioned import AreaBlocks as ModelBlocks
 from pnsmpc.model.partitioned import PartitionedModel
+from pnsmpc.network.layout import STATES_PER_AREA, THETA
 from pnsmpc.network.network import Network
 
 __all__ = ["TerminalUpdate", "changed_areas", "dss_model", "input_margins", "local_blocks", "relabel",
@@ -130,7 +130,7 @@ def terminal_after(current, synthesis: str, action: str, area_id: int, after: Ne
     if current is None:
         return TerminalUpdate(True, "mpc zero: terminal x_i(N) = x_i^O (separable), no terminal design", (), None)
     if synthesis == "centralized":
-        from pnsmpc.control.factory import terminal_design
+        from pnsmpc.mpc.terminal import terminal_design
 
         try:
             design = terminal_design(after, model_after, "diag")

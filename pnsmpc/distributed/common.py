@@ -17,17 +17,18 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
-from pnsmpc.control.protocol import ControlStep
+from pnsmpc.control.protocol import ControllerSpec, ControlStep
 from pnsmpc.distributed.local_qp import LocalModel, LocalSolver, build_local_qp
 from pnsmpc.distributed.mailbox import Mailbox
 from pnsmpc.errors import PnsmpcError
+from pnsmpc.model.discretize import DiscreteModel
+from pnsmpc.network.layout import STATES_PER_AREA as NX
 from pnsmpc.network.network import Network
 
-__all__ = ["LocalSettings", "DistributedInputError", "local_settings", "check_measurement",
+__all__ = ["LocalSettings", "DistributedInputError", "distributed_spec", "local_settings", "check_measurement",
            "make_mailbox", "step_result", "shift", "plain_local_solver", "clipped_equilibrium"]
-
-NX = 4
 
 
 class DistributedInputError(PnsmpcError, ValueError):
@@ -50,6 +51,26 @@ def local_settings(network: Network) -> LocalSettings:
     s = network.mpc
     return LocalSettings(N=int(s.N), q_diag=tuple(float(q) for q in s.Q), r=float(s.R),
                          theta_max=network.theta_max.astype(float), u_max=network.u_max.astype(float))
+
+
+def distributed_spec(kind: str, network: Network, model: DiscreteModel, design, design_time: float,
+                     guarantee: str, design_scope: str) -> ControllerSpec:
+    """The :class:`ControllerSpec` of a local controller with block-diagonal terminal ``design`` (or None).
+
+    ``design`` is an ``lmi.TerminalDesign`` of the whole network (its ``S``; the design scope
+    is then ``"whole network"``) or a :class:`pnsmpc.mpc.distributed_terminal.DistributedTerminal`
+    (``S_i`` by area id, assembled block-diagonally in state order).
+    """
+    if design is None:
+        S = None
+    elif isinstance(design.S, dict):
+        S = scipy.linalg.block_diag(*(np.asarray(design.S[a], float) for a in network.area_ids))
+    else:
+        S, design_scope = design.S, "whole network"
+    s = network.mpc
+    return ControllerSpec(kind=kind, mpc="zero" if design is None else "diag", model=model, N=int(s.N),
+                          Q=tuple(float(q) for q in s.Q), R=float(s.R), S=S, guarantee=guarantee,
+                          design_scope=design_scope, terminal=design, design_time=float(design_time))
 
 
 def check_measurement(x: np.ndarray, load: np.ndarray, M: int) -> tuple[np.ndarray, np.ndarray]:

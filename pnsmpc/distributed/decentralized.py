@@ -21,17 +21,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pnsmpc.distributed.common import (check_measurement, clipped_equilibrium, equilibrium_outside, local_settings,
-                                       make_mailbox, plain_local_solver, step_result)
+from pnsmpc.distributed.common import (
+    check_measurement,
+    clipped_equilibrium,
+    distributed_spec,
+    equilibrium_outside,
+    local_settings,
+    make_mailbox,
+    plain_local_solver,
+    step_result,
+)
 from pnsmpc.distributed.local_qp import LocalModel
 from pnsmpc.distributed.partition import decentralized_area_model
 from pnsmpc.errors import ControllerConfigError
 from pnsmpc.model.continuous import continuous_model
+from pnsmpc.model.discretize import DiscreteModel
+from pnsmpc.network.layout import STATES_PER_AREA as NX
 from pnsmpc.network.network import Network
 
 __all__ = ["DecentralizedOptions", "DecentralizedArea", "DecentralizedMpc"]
-
-NX = 4
 
 
 @dataclass(frozen=True)
@@ -70,10 +78,25 @@ class DecentralizedArea:
 
 
 class DecentralizedMpc:
-    """Decentralized MPC (see the module docstring)."""
+    """Decentralized MPC (see the module docstring).
 
-    def __init__(self, network: Network, options: DecentralizedOptions | None = None, design=None) -> None:
+    Parameters
+    ----------
+    network : Network
+    model : DiscreteModel
+        The network's Dss model (recorded in :attr:`spec`; each area predicts with its own
+        model with the tie-line flow held).
+    options : DecentralizedOptions, optional
+    design : lmi.TerminalDesign, optional
+        Block-diagonal terminal ingredients (``diag``); None for ``zero``.
+    design_time : float
+        Wall time the design took [s], recorded in :attr:`spec`.
+    """
+
+    def __init__(self, network: Network, model: DiscreteModel, options: DecentralizedOptions | None = None,
+                 design=None, *, design_time: float = 0.0) -> None:
         self.options = DecentralizedOptions() if options is None else options
+        self.spec = distributed_spec("decentralized", network, model, design, design_time, "none", "own model")
         M = network.n_areas
         self.mailbox = make_mailbox(network)
         self._u_max, self._ids = network.u_max, network.area_ids  # never used to send: counts stay zero

@@ -23,17 +23,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pnsmpc.distributed.common import (check_measurement, clipped_equilibrium, equilibrium_outside, local_settings,
-                                       make_mailbox, plain_local_solver, shift, step_result)
+from pnsmpc.distributed.common import (
+    check_measurement,
+    clipped_equilibrium,
+    distributed_spec,
+    equilibrium_outside,
+    local_settings,
+    make_mailbox,
+    plain_local_solver,
+    shift,
+    step_result,
+)
 from pnsmpc.distributed.local_qp import LocalModel
 from pnsmpc.distributed.partition import AreaBlocks, partition_dss
 from pnsmpc.errors import ControllerConfigError
 from pnsmpc.model.discretize import DiscreteModel
+from pnsmpc.network.layout import STATES_PER_AREA as NX
 from pnsmpc.network.network import Network
 
 __all__ = ["JacobiOptions", "JacobiArea", "JacobiMpc"]
-
-NX = 4
 
 
 @dataclass(frozen=True)
@@ -92,11 +100,24 @@ class JacobiArea:
 
 
 class JacobiMpc:
-    """Non-cooperative Jacobi distributed MPC (see the module docstring)."""
+    """Non-cooperative Jacobi distributed MPC (see the module docstring).
+
+    Parameters
+    ----------
+    network : Network
+    model : DiscreteModel
+        The Dss model.
+    options : JacobiOptions, optional
+    design : lmi.TerminalDesign, optional
+        Block-diagonal terminal ingredients (``diag``); None for ``zero``.
+    design_time : float
+        Wall time the design took [s], recorded in :attr:`spec`.
+    """
 
     def __init__(self, network: Network, model: DiscreteModel, options: JacobiOptions | None = None,
-                 design=None) -> None:
+                 design=None, *, design_time: float = 0.0) -> None:
         self.options = JacobiOptions() if options is None else options
+        self.spec = distributed_spec("jacobi", network, model, design, design_time, "none", "neighbours")
         M = network.n_areas
         self.mailbox = make_mailbox(network)
         self._u_max, self._ids = network.u_max, network.area_ids

@@ -24,12 +24,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pnsmpc.network.layout import STATES_PER_AREA as NX
 from pnsmpc.qp.parametric import ParametricQp
 from pnsmpc.qp.verified import VerifiedQpSolver
 
 __all__ = ["LocalModel", "LocalQp", "LocalSolver", "build_local_qp"]
-
-NX = 4
 
 
 @dataclass(frozen=True)

@@ -20,11 +20,11 @@ import numpy as np
 from pnsmpc.errors import PnsmpcError
 from pnsmpc.model.continuous import ContinuousModel
 from pnsmpc.model.discretize import DiscreteModel, zoh
+from pnsmpc.network.layout import STATES_PER_AREA as NX
 from pnsmpc.network.network import Network
 
 __all__ = ["AreaBlocks", "PartitionError", "partition_dss", "decentralized_area_model"]
 
-NX = 4  # states per area; state 0 is the angle deviation
 THETA = 0
 
 

@@ -36,7 +36,6 @@ redesign the gain only if it fails. Areas whose local data did not change keep e
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -46,15 +45,15 @@ import scipy.linalg as sla
 from pnsmpc.control.protocol import ControllerSpec, ControlStep
 from pnsmpc.distributed.common import equilibrium_outside
 from pnsmpc.errors import ControllerConfigError
-from pnsmpc.model.area import STATES_PER_AREA, THETA
 from pnsmpc.model.continuous import continuous_model
 from pnsmpc.model.discretize import DiscreteModel, discretize
 from pnsmpc.mpc.invariant import LocalDesign, LocalDesignError, design_local, local_check
+from pnsmpc.network.layout import STATES_PER_AREA, THETA
 from pnsmpc.network.network import Network
 from pnsmpc.qp.parametric import ParametricQp
 from pnsmpc.qp.verified import VerifiedQpSolver
 
-__all__ = ["GUARANTEE", "PnpDempc", "PnpOptions", "build_pnp_dempc", "local_data"]
+__all__ = ["GUARANTEE", "PnpDempc", "PnpOptions", "local_data"]
 
 GUARANTEE = ("recursive feasibility and |dtheta_i| <= theta_max_i, |u_i| <= u_max_i for the Dss model under "
              "constant loads (tube: neighbours' coupling bounded by their theta_max); decentralized linear "
@@ -204,9 +203,13 @@ class PnpDempc:
         A fixed network (no events): the areas in and the ties among them.
     model : DiscreteModel
         Its Dss model.
-    mpc : str
-        Recorded in the spec; the terminal ingredients are always the local ones (``"diag"``).
     options : PnpOptions, optional
+
+    Attributes
+    ----------
+    spec : ControllerSpec
+        ``mpc = "diag"`` (the terminal ingredients are always the local ones); its
+        ``terminal`` is the dict of local designs by area id, ``design_time`` their time.
 
     Raises
     ------
@@ -216,19 +219,16 @@ class PnpDempc:
         If an area fails the local test (the message names the area and the conditions).
     """
 
-    def __init__(self, network: Network, model: DiscreteModel, mpc: str = "diag",
-                 options: PnpOptions | None = None) -> None:
+    def __init__(self, network: Network, model: DiscreteModel, options: PnpOptions | None = None) -> None:
         if getattr(model, "scheme", None) != "Dss":
             raise ControllerConfigError(f"discretization: pnp-dempc predicts with the Dss model, found "
                                         f"{getattr(model, 'scheme', None)!r}")
         self.opts = options or PnpOptions()
-        self.mpc = mpc
         self.local: dict[int, LocalTubeMpc] = {}
         start = time.perf_counter()
         for a in network.area_ids:
             self.local[a] = self._make(network, model, a, None)
-        self.build_times = {"design_time": time.perf_counter() - start, "controller_build_time": 0.0}
-        self._install(network, model)
+        self._install(network, model, time.perf_counter() - start)
 
     def _make(self, network: Network, model: DiscreteModel, area_id: int, K: np.ndarray | None) -> LocalTubeMpc:
         data = local_data(network, model, area_id)
@@ -239,13 +239,13 @@ class PnpDempc:
         s = network.mpc
         return LocalTubeMpc(data, design, np.diag(s.Q), float(s.R), int(s.N), self.opts.solver)
 
-    def _install(self, network: Network, model: DiscreteModel) -> None:
+    def _install(self, network: Network, model: DiscreteModel, design_time: float) -> None:
         self.network, self.model = network, model
         s = network.mpc
         S = sla.block_diag(*(self.local[a].design.P for a in network.area_ids))
-        self.spec = ControllerSpec(kind="pnp-dempc", mpc=self.mpc, model=model, N=int(s.N),
+        self.spec = ControllerSpec(kind="pnp-dempc", mpc="diag", model=model, N=int(s.N),
                                    Q=tuple(float(q) for q in s.Q), R=float(s.R), S=S, guarantee=GUARANTEE,
-                                   design="neighbours")
+                                   design_scope="neighbours", terminal=self.designs, design_time=design_time)
 
     @property
     def designs(self) -> dict[int, LocalDesign]:
@@ -313,7 +313,7 @@ class PnpDempc:
         for a in [a for a in self.local if a not in network_after.area_ids]:
             del self.local[a]
         self.local.update(new)
-        self._install(network_after, model)
+        self._install(network_after, model, self.spec.design_time)
         return {"accepted": accepted, "reason": "; ".join(notes) or "no area's local data changed",
                 "redesigned": sorted(new), "design_time": time.perf_counter() - start}
 
@@ -329,17 +329,3 @@ class PnpDempc:
         notes.append(f"area {a}: designed (dtheta weight x{out.design.weight_scale:g}, tightening gains "
                      f"{out.design.gain_x:.3f} / {out.design.gain_v:.3f})")
         return out
-
-
-def build_pnp_dempc(network: Network, model: DiscreteModel, mpc: str, *, options=None) -> PnpDempc:
-    """The registry's builder: ``options`` is a :class:`PnpOptions`, a dict of its fields or None."""
-    if isinstance(options, dict):
-        names = {f.name for f in dataclasses.fields(PnpOptions)}
-        unknown = sorted(set(options) - names)
-        if unknown:
-            raise ControllerConfigError(f"options: unknown key(s) {unknown} for controller 'pnp-dempc'; "
-                                        f"expected some of {sorted(names)}")
-        options = PnpOptions(**options)
-    elif options is not None and not isinstance(options, PnpOptions):
-        raise ControllerConfigError(f"options: expected a PnpOptions or a dict, found {type(options).__name__}")
-    return PnpDempc(network, model, mpc, options)

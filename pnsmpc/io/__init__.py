@@ -1,3 +1,2 @@
-"""Input and output: the TOML network format (:mod:`~pnsmpc.io.netfile`), the refusals before
-work (:mod:`~pnsmpc.io.preflight`), atomic writes (:mod:`~pnsmpc.io.atomic`) and the
-native-stdout silencer (:mod:`~pnsmpc.io.native`)."""
+"""Low-level input and output that knows nothing about networks: atomic writes
+(:mod:`~pnsmpc.io.atomic`) and the native-stdout silencer (:mod:`~pnsmpc.io.native`)."""

@@ -17,10 +17,9 @@ from __future__ import annotations
 
 import casadi as ca
 
-__all__ = ["STATES_PER_AREA", "THETA", "OMEGA", "PM", "PV", "area_rhs", "area_function"]
+from pnsmpc.network.layout import OMEGA, PM, PV, STATES_PER_AREA, THETA
 
-STATES_PER_AREA = 4
-THETA, OMEGA, PM, PV = range(STATES_PER_AREA)
+__all__ = ["area_rhs", "area_function"]
 
 
 def area_rhs(

@@ -16,8 +16,9 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from pnsmpc.model.area import STATES_PER_AREA, THETA, area_function
+from pnsmpc.model.area import area_function
 from pnsmpc.model.partitioned import AreaBlocks, PartitionedModel
+from pnsmpc.network.layout import STATES_PER_AREA, THETA
 from pnsmpc.network.network import Network
 
 __all__ = ["ContinuousModel", "continuous_model", "network_rhs"]

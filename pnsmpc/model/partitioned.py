@@ -36,8 +36,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from pnsmpc.errors import ModelError, NetworkError
-from pnsmpc.model.area import STATES_PER_AREA, THETA
 from pnsmpc.network.graph import unique_positions
+from pnsmpc.network.layout import STATES_PER_AREA, THETA
 
 __all__ = ["AreaBlocks", "KINDS", "ModelError", "PartitionedModel"]
 

@@ -19,9 +19,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import expm_multiply
 
-from pnsmpc.model.discretize import discretize
 from pnsmpc.errors import ModelError
 from pnsmpc.model.continuous import ContinuousModel, continuous_model
+from pnsmpc.model.discretize import discretize
 
 
 @runtime_checkable

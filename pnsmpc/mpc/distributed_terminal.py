@@ -26,11 +26,19 @@ import casadi as ca
 import numpy as np
 
 from lmi import LmiError
-from lmi.distributed import (DistributedDesign, GlobalCertificate, PlugInDecision, Subsystem, check_plug_in,
-                             check_unplug, design_distributed)
+from lmi.distributed import (
+    DistributedDesign,
+    GlobalCertificate,
+    PlugInDecision,
+    Subsystem,
+    check_plug_in,
+    check_unplug,
+    design_distributed,
+)
 from pnsmpc.errors import PnsmpcError
-from pnsmpc.model.area import STATES_PER_AREA, THETA, area_function
+from pnsmpc.model.area import area_function
 from pnsmpc.model.discretize import zoh
+from pnsmpc.network.layout import STATES_PER_AREA, THETA
 from pnsmpc.network.network import Network
 
 __all__ = ["DistributedTerminal", "DistributedTerminalError", "area_dss_blocks", "area_subsystems",

@@ -41,7 +41,7 @@ import numpy as np
 from pnsmpc.errors import MpcError, SolverNotSupportedError
 from pnsmpc.settings import PD_TOL, PSD_TOL, SYMMETRY_ATOL, SYMMETRY_RTOL
 
-__all__ = ["MpcError", "MpcInputError", "MpcProblem", "MpcProblemError", "SolverNotSupportedError",
+__all__ = ["MpcError", "MpcInputError", "MpcProblem", "MpcProblemError", "SolverNotSupportedError", "mpc_problem",
            "TERMINALS"]
 
 TERMINALS = ("zero", "ellipsoid")
@@ -274,7 +274,7 @@ class MpcProblem:
     def for_power_network(cls, A, B, L, *, theta_max, u_max, N: int = 15,
                           q_diag=(500.0, 0.01, 0.01, 10.0), r: float = 10.0,
                           terminal: str = "zero", S=None, level: float = 1.0,
-                          W=None) -> "MpcProblem":
+                          W=None) -> MpcProblem:
         """Power-network problem for M = B.shape[1] areas with states (dtheta, domega, dPm, dPv).
 
         ``terminal`` accepts "zero", "ellipsoid", and the benchmark's names "full"/"diag"
@@ -304,3 +304,26 @@ class MpcProblem:
         return cls(A=A, B=B, L=L, Q=np.diag(np.tile(q_diag, M)), R=float(r) * np.eye(M), N=N,
                    x_lower=-x_upper, x_upper=x_upper, u_lower=-u_max, u_upper=u_max,
                    Ex=Ex, Eu=np.eye(M), terminal=terminal, S=S, level=level, W=W)
+
+
+def mpc_problem(network, model, S: np.ndarray | None = None, level: float = 1.0) -> MpcProblem:
+    """The centralized problem P^N of ``network``: its [mpc] N, Q, R, theta_max and u_max.
+
+    Parameters
+    ----------
+    network : pnsmpc.network.network.Network
+    model : pnsmpc.model.discretize.DiscreteModel
+        The prediction model.
+    S : ndarray, optional
+        Terminal weight (e.g. ``terminal_design(...).S``); None: zero terminal constraint.
+    level : float
+        Terminal set level, ``{(x-x^O)'S(x-x^O) <= level}`` (``terminal_design(...).level``).
+
+    Returns
+    -------
+    MpcProblem
+    """
+    settings = network.mpc
+    return MpcProblem.for_power_network(
+        model.A, model.B, model.L, theta_max=network.theta_max, u_max=network.u_max, N=settings.N,
+        q_diag=settings.Q, r=settings.R, terminal="zero" if S is None else "ellipsoid", S=S, level=level)

@@ -16,13 +16,19 @@ is likewise the constraint-free block-diagonal optimum. Hence the default margin
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
-from lmi import LmiInputError, TerminalDesign, design_terminal
+from lmi import LmiError, LmiInputError, TerminalDesign, design_terminal
+from pnsmpc.errors import ControllerConfigError, TerminalDesignError
+from pnsmpc.network.layout import STATES_PER_AREA
+from pnsmpc.network.network import Network
 
-__all__ = ["design_terminal_ingredients"]
+__all__ = ["MPC_NAMES", "design_terminal_ingredients", "terminal_design"]
 
-STATES_PER_AREA = 4
+MPC_NAMES = ("full", "diag", "zero")
+"""Terminal designs: certified full S, certified block-diagonal S, zero terminal constraint."""
 
 
 def design_terminal_ingredients(
@@ -85,3 +91,72 @@ def design_terminal_ingredients(
                   "partition": (np.full(M, STATES_PER_AREA), np.ones(M, dtype=int))}
     return design_terminal(A, B, Q, R, state_bound=state_bound, input_bound=u_max - margin,
                            **kwargs)
+
+
+def terminal_design(network: Network, model, mpc: str) -> TerminalDesign | None:
+    """The certified terminal ingredients of ``mpc`` for this network (None for ``"zero"``).
+
+    The ellipsoid is centred at x^O(dP_L) and the auxiliary law is u = u^O + K (x - x^O), so
+    each area's input bound leaves room for the largest |u^O| = |dP_L| of the run: the input
+    margin is each area's largest |dP_L| over ``network.load_profile()``. (It does not change
+    the benchmark's S, whose design constraints are all inactive.)
+
+    Parameters
+    ----------
+    network : Network
+    model : DiscreteModel
+        The model the controller predicts with.
+    mpc : {"full", "diag", "zero"}
+
+    Returns
+    -------
+    lmi.TerminalDesign or None
+
+    Raises
+    ------
+    ControllerConfigError
+        For an unknown ``mpc``.
+    TerminalDesignError
+        When an area's largest load leaves no room under its ``u_max`` (field
+        ``area[i].u_max``), or the LMI design fails (no certified design exists or none
+        could be certified; its message with the rows named as the areas' fields).
+    """
+    if mpc not in MPC_NAMES:
+        raise ControllerConfigError(f"mpc: expected one of {', '.join(MPC_NAMES)}, found {mpc!r}")
+    if mpc == "zero":
+        return None
+    margin = np.abs(network.load_profile()).max(axis=0)
+    _check_margin(network, mpc, margin)
+    try:
+        return design_terminal_ingredients(model.A, model.B, network.Q_matrix(), network.R_matrix(),
+                                           network.theta_max, network.u_max, mpc, input_margin=margin)
+    except LmiError as exc:
+        raise TerminalDesignError(None, f"terminal design {mpc!r} of network {network.name!r}: "
+                                        f"{_in_network_terms(network, str(exc))} ({type(exc).__name__})") from exc
+
+
+def _check_margin(network: Network, mpc: str, margin: np.ndarray) -> None:
+    """Refuse, in network terms, an area whose largest load leaves no room for u = u^O + K(x - x^O)."""
+    for i, (area, room) in enumerate(zip(network.areas, network.u_max - margin)):
+        if room > 0:
+            continue
+        k, step = max(((k, s) for k, s in enumerate(network.load_steps, start=1) if s.area == area.id),
+                      key=lambda t: abs(t[1].level))
+        raise TerminalDesignError(
+            f"area[{i + 1}].u_max", f"terminal design {mpc!r}: expected room for the auxiliary law "
+            f"u = u^O + K (x - x^O) in area {area.id} above its largest load |dP_L| = {abs(step.level):g} "
+            f"(load_step[{k}].level), found u_max = {area.u_max:g} (use mpc='zero' for an overload run)")
+
+
+def _in_network_terms(network: Network, message: str) -> str:
+    """The LMI's ``input_bound[i]`` / ``state_bound[j]`` (0-based) as the areas' fields."""
+    def inputs(match: re.Match) -> str:
+        i = int(match.group(1))
+        return f"area[{i + 1}].u_max (area {network.areas[i].id})" if i < network.n_areas else match.group(0)
+
+    def states(match: re.Match) -> str:
+        j = int(match.group(1))
+        i = j // STATES_PER_AREA
+        return f"area[{i + 1}].theta_max (area {network.areas[i].id})" if i < network.n_areas else match.group(0)
+
+    return re.sub(r"state_bound\[(\d+)\]", states, re.sub(r"input_bound\[(\d+)\]", inputs, message))

@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from pnsmpc.errors import NetworkError
+from pnsmpc.network.layout import STATES_PER_AREA
 
 if TYPE_CHECKING:
     from pnsmpc.network.network import Network
@@ -175,8 +176,6 @@ def event_notes(network: Network) -> list[str]:
 
 def state_indices(network: Network, area_ids) -> np.ndarray:
     """Indices, in ``network``'s full state vector, of the states of these areas (in state order)."""
-    from pnsmpc.model.area import STATES_PER_AREA
-
     cols = sorted(network.area_index(a) for a in area_ids)
     return (STATES_PER_AREA * np.repeat(cols, STATES_PER_AREA)
             + np.tile(np.arange(STATES_PER_AREA), len(cols))).astype(int)

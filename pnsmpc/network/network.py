@@ -1,7 +1,7 @@
 """Network description: areas, tie-lines, load steps and MPC weights.
 
 A :class:`Network` is plain validated data. Files in the TOML network format are read
-and written by :mod:`pnsmpc.io.netfile`; the benchmark's scenarios by
+and written by :mod:`pnsmpc.network.netfile`; the benchmark's scenarios by
 :mod:`pnsmpc.network.scenarios`; the linear model is assembled by :mod:`pnsmpc.model.continuous`.
 """
 
@@ -13,10 +13,10 @@ from functools import cached_property
 
 import numpy as np
 
-from pnsmpc.model.area import PM, PV, STATES_PER_AREA, THETA
 from pnsmpc.errors import NetworkError
 from pnsmpc.network.events import Event, validate_events
 from pnsmpc.network.graph import CouplingGraph
+from pnsmpc.network.layout import PM, PV, STATES_PER_AREA, THETA
 
 
 @dataclass(frozen=True)

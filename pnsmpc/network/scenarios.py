@@ -10,7 +10,7 @@ from __future__ import annotations
 from importlib import resources
 
 from pnsmpc.errors import NetworkError
-from pnsmpc.io.netfile import network_from_text
+from pnsmpc.network.netfile import network_from_text
 from pnsmpc.network.network import Network
 
 SCENARIO_NAMES = ("scenario1", "scenario2", "scenario3")

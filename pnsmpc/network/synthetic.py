@@ -195,7 +195,7 @@ def synthetic_network(
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m pnsmpc.network.synthetic M [--topology T] [--seed S] ... --out FILE.toml``."""
-    from pnsmpc.io.netfile import write_network
+    from pnsmpc.network.netfile import write_network
 
     ap = argparse.ArgumentParser(prog="python -m pnsmpc.network.synthetic", description=__doc__.split("\n\n")[0])
     ap.add_argument("M", type=int, help="number of areas (>= 2)")

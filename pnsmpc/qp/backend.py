@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from pnsmpc.io.native import native_stdout_silenced
 from pnsmpc.errors import SolverNotSupportedError
+from pnsmpc.io.native import native_stdout_silenced
 from pnsmpc.qp.parametric import ParametricQp
 from pnsmpc.settings import ACTIVE_MULTIPLIER_TOL, ACTIVE_SLACK_TOL, PLUGIN_OPTIONS, TIGHT_SLACK_TOL
 

@@ -337,7 +337,7 @@ class ParametricQp:
 
     # ------------------------------------------------------------------ building blocks
     @classmethod
-    def from_one_sided(cls, H, F, Ain, b0, bth, Aeq=None, Eeq=None, f=None) -> "ParametricQp":
+    def from_one_sided(cls, H, F, Ain, b0, bth, Aeq=None, Eeq=None, f=None) -> ParametricQp:
         """The QP ``min 1/2 z'Hz + (F theta + f)'z  s.t.  Ain z <= b0 + bth theta,  Aeq z = Eeq theta``.
 
         Each row becomes a general row with an upper side only, so :attr:`rows` keeps the
@@ -347,14 +347,14 @@ class ParametricQp:
         return cls(H=H, F=F, f=f, A=Ain, lba=np.full(Ain.shape[0], -np.inf), uba=b0, Ath=bth,
                    Aeq=Aeq, Eeq=Eeq)
 
-    def with_parameters(self, count: int) -> "ParametricQp":
+    def with_parameters(self, count: int) -> ParametricQp:
         """The same QP with ``count`` new trailing parameters (zero columns), e.g. z - y of ADMM."""
         pad = lambda M: np.hstack((M, np.zeros((M.shape[0], int(count)))))  # noqa: E731
         return ParametricQp(H=self.H, F=pad(self.F), f=self.f, lbz=self.lbz, ubz=self.ubz, A=self.A,
                             lba=self.lba, uba=self.uba, Ath=pad(self.Ath), Aeq=self.Aeq, beq=self.beq,
                             Eeq=pad(self.Eeq))
 
-    def with_variables(self, count: int, lower=None, upper=None) -> "ParametricQp":
+    def with_variables(self, count: int, lower=None, upper=None) -> ParametricQp:
         """The same QP with ``count`` new trailing decision variables (zero cost, not in any row)."""
         c = int(count)
         nz = self.nz
@@ -369,7 +369,7 @@ class ParametricQp:
                             A=padz(self.A), lba=self.lba, uba=self.uba, Ath=self.Ath,
                             Aeq=padz(self.Aeq), beq=self.beq, Eeq=self.Eeq)
 
-    def add_cost(self, Gz, Gth, g0=None, weight=1.0) -> "ParametricQp":
+    def add_cost(self, Gz, Gth, g0=None, weight=1.0) -> ParametricQp:
         """The QP with the cost term ``1/2 r' diag(weight) r``, r = Gz z + Gth theta + g0, added.
 
         E.g. ADMM's rho/2 ||x_i(k) - c||^2 with x_i(k) = Gz z + Gth theta from

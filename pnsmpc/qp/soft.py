@@ -35,15 +35,23 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-from pnsmpc.qp.parametric import ParametricQp, QpDataError
-from pnsmpc.qp.solution import QpSolution
 from pnsmpc.qp.clarabel_solver import clarabel_settings, clarabel_solve
+from pnsmpc.qp.parametric import ParametricQp, QpDataError
 from pnsmpc.qp.soft_daqp import DaqpSoftSolver
 from pnsmpc.qp.soft_dual import SoftDualSolver
+from pnsmpc.qp.solution import QpSolution
 from pnsmpc.qp.verified import VerifiedQpSolver
-from pnsmpc.settings import (SOFT_CLARABEL_TOL, SOFT_DUAL_MAX_ROWS, SOFT_PENALTY, SOFT_QP_SOLVER,
-                             SOFT_QUADRATIC, SOFT_VERIFIED_MAX_VARIABLES, SOFT_WARM_SETS,
-                             SOFT_WARM_SIMILARITY, VERIFY_TOL)
+from pnsmpc.settings import (
+    SOFT_CLARABEL_TOL,
+    SOFT_DUAL_MAX_ROWS,
+    SOFT_PENALTY,
+    SOFT_QP_SOLVER,
+    SOFT_QUADRATIC,
+    SOFT_VERIFIED_MAX_VARIABLES,
+    SOFT_WARM_SETS,
+    SOFT_WARM_SIMILARITY,
+    VERIFY_TOL,
+)
 
 __all__ = ["SOFT_METHODS", "SoftQp", "SoftSolution", "soften"]
 

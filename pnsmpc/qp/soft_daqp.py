@@ -16,7 +16,7 @@ by stationarity in s_i, its residual left to the check).
 
 Each solve starts cold (every row inactive): on scenario 2 this took 50-260 DAQP iterations
 and 0.6-2.4 ms in all, where warm starts from earlier answers (DAQP's own or the most similar
-question's) took more iterations (``python -m experiments.bench_soft``).
+question's) took more iterations (``python -m benchmarks.soft``).
 """
 
 from __future__ import annotations

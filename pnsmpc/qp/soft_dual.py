@@ -40,9 +40,9 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.linalg import lapack
 
-from pnsmpc.qp.sparse_box import DEPENDENCE_TOL, FEASIBILITY_TOL, SchurWorkingSet
 from pnsmpc.qp.parametric import ParametricQp, QpDataError
 from pnsmpc.qp.solution import QpSolution
+from pnsmpc.qp.sparse_box import DEPENDENCE_TOL, FEASIBILITY_TOL, SchurWorkingSet
 from pnsmpc.settings import ACTIVE_MULTIPLIER_TOL, SOFT_DUAL_DRIFT_TOL, VERIFY_TOL
 
 __all__ = ["SoftDualSolver"]

@@ -11,14 +11,14 @@ from collections.abc import Callable
 
 import numpy as np
 
+from pnsmpc.control.preflight import check_trajectories
 from pnsmpc.control.protocol import Controller, ControllerSpec
 from pnsmpc.errors import ControllerMismatchError, NetworkError
-from pnsmpc.io.preflight import check_trajectories
-from pnsmpc.model.discretize import DiscreteModel
-from pnsmpc.sim.metrics import eta_index, phi_index
 from pnsmpc.model.continuous import ContinuousModel, continuous_model
-from pnsmpc.network.network import Network
+from pnsmpc.model.discretize import DiscreteModel
 from pnsmpc.model.plant import make_plant
+from pnsmpc.network.network import Network
+from pnsmpc.sim.metrics import eta_index, phi_index
 from pnsmpc.sim.results import SimulationResult, StepCommunication
 
 

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from lmi.errors import LmiError
-from pnsmpc.control.protocol import ControlStep, Controller
+from pnsmpc.control.protocol import Controller, ControlStep
 from pnsmpc.errors import ControllerConfigError, NetworkError, PnsmpcError
 from pnsmpc.model.plant import EventPlant
 from pnsmpc.network.events import Event, initial_areas, ordered_events, restrict, state_indices
@@ -63,7 +63,7 @@ def default_rebuild(controller: Controller) -> Callable[[Network], Controller]:
                                     "rebuilt on an event; pass rebuild=")
 
     def rebuild(network: Network) -> Controller:
-        from pnsmpc.control.factory import make_controller
+        from pnsmpc.factory import make_controller
 
         return make_controller(network, spec.model.scheme, spec.mpc, controller=spec.kind)
 

@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 import scipy.io as sio
 
-from pnsmpc.io.atomic import atomic_path
 from pnsmpc.errors import ResultFileError
+from pnsmpc.io.atomic import atomic_path
 
 SETUP_NAMES = ("Ac", "Bc", "Lc", "Cc", "Dc", "A", "B", "L", "C", "D", "Q", "R", "S")
 
@@ -93,7 +93,7 @@ class SimulationResult:
     N: int = 15
     setup: dict[str, np.ndarray] = field(default_factory=dict)
     extras: dict[str, Any] = field(default_factory=dict)
-    communication: "StepCommunication | None" = None
+    communication: StepCommunication | None = None
     present: np.ndarray | None = None
     area_ids: tuple[int, ...] = ()
     events: list[dict[str, Any]] = field(default_factory=list)
@@ -131,7 +131,7 @@ class StepCommunication:
     stop: list[str]
 
     @classmethod
-    def from_extras(cls, extras: list[dict[str, Any]], M: int) -> "StepCommunication | None":
+    def from_extras(cls, extras: list[dict[str, Any]], M: int) -> StepCommunication | None:
         """Collect the records from each step's extras; None when no step reports ``iterations``."""
         if not any("iterations" in e for e in extras):
             return None

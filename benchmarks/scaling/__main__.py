@@ -1,0 +1,5 @@
+"""``python -m benchmarks.scaling``: see :mod:`benchmarks.scaling.cli`."""
+
+from benchmarks.scaling.cli import main
+
+raise SystemExit(main())
