@@ -127,6 +127,8 @@ def _design_info(spec: ExperimentSpec, design: Any, caught: list[str]) -> dict[s
 
 
 def _classify(result: SimulationResult, design: Any) -> tuple[str, str | None]:
+    if result.failure is not None:
+        return "failed", f"the run stopped at {result.failure}"
     steps = len(result.status)
     bad = steps - sum(s == "optimal" for s in result.status)
     if not (math.isfinite(result.eta) and math.isfinite(result.phi)):
@@ -161,6 +163,7 @@ def base_record(spec: ExperimentSpec) -> dict[str, Any]:
         "steps": 0, "steps_optimal": 0, "status_counts": {}, "path_counts": {}, "design": None,
         "paper": None if paper is None else {"eta": paper[0], "phi": paper[1]},
         "timings": {},
+        "failure": None,  # a run that stopped early: {step, kind, detail, traceback}
         "events": [],  # networks with events: {time, action, area, accepted, reason, redesigned, design_time, note}
         **ranking_fields(None, None, None),
     }
@@ -225,10 +228,13 @@ def _run(spec: ExperimentSpec) -> ExperimentOutcome:
         record["reason"] = f"{type(exc).__name__}: {exc}"
         timings["wall_time"] = time.perf_counter() - wall
         return ExperimentOutcome(record, None)
-    steps = np.asarray(result.solve_time, dtype=float)
-    timings.update(step_time_mean=float(steps.mean()), step_time_median=float(np.median(steps)),
-                   step_time_max=float(steps.max()), wall_time=time.perf_counter() - wall)
+    steps = np.asarray(result.solve_time, dtype=float)[:len(result.status)]  # the steps that ran
+    if steps.size:
+        timings.update(step_time_mean=float(steps.mean()), step_time_median=float(np.median(steps)),
+                       step_time_max=float(steps.max()))
+    timings["wall_time"] = time.perf_counter() - wall
     record["status"], record["reason"] = _classify(result, design)
+    record["failure"] = None if result.failure is None else result.failure.as_record()
     record["events"] = list(result.events)
     record.update(
         eta=_finite(result.eta), phi=_finite(result.phi), steps=len(result.status),

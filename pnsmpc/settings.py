@@ -10,7 +10,7 @@ from __future__ import annotations
 
 __all__ = [
     "ACTIVE_MULTIPLIER_TOL", "ACTIVE_SLACK_TOL", "CLARABEL_KTRATIO", "CLARABEL_MAX_ITER",
-    "CLARABEL_TOL", "DEFAULT_QP_SOLVER", "LAW_CACHE_SIZE", "MAX_LAW_TRIES", "PD_TOL",
+    "CLARABEL_TOL", "DEFAULT_QP_SOLVER", "INPUT_BOUND_TOL", "LAW_CACHE_SIZE", "MAX_LAW_TRIES", "PD_TOL",
     "PLUGIN_OPTIONS", "POLISH_ACCEPT_TOL", "POLISH_ITERATIONS", "POLISH_TOL", "PSD_TOL",
     "ROWS_DENSE_BYTES", "SIGN_TOL", "SOFT_CLARABEL_TOL", "SOFT_DAQP_PRIMAL_TOL", "SOFT_DUAL_DRIFT_TOL", "SOFT_DUAL_MAX_ROWS",
     "SOFT_PENALTY", "SOFT_QP_SOLVER", "SOFT_QUADRATIC",
@@ -26,6 +26,9 @@ __all__ = [
 VERIFY_TOL = 1e-8
 #: x(N)'S x(N) <= level * (1 + TERMINAL_LEVEL_RTOL) counts as inside the terminal ellipsoid.
 TERMINAL_LEVEL_RTOL = 1e-12
+
+#: the closed loop accepts a step's input when |u_i| <= u_max_i + INPUT_BOUND_TOL * max(1, u_max_i)
+INPUT_BOUND_TOL = 1e-9
 
 # --------------------------------------------------------------------------- matrix checks
 #: symmetry of Q, R, S: |M - M'| <= SYMMETRY_RTOL |M'| + SYMMETRY_ATOL * max(1, max|M|)

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pytest
 from conftest import EXPERIMENTS
 
+from pnsmpc.control.protocol import ControlStep
 from pnsmpc.errors import ResultFileError
 from pnsmpc.model.continuous import continuous_model
 from pnsmpc.model.discretize import discretize
@@ -16,13 +15,6 @@ from pnsmpc.network.scenarios import load_scenario
 from pnsmpc.sim.closed_loop import simulate_closed_loop
 from pnsmpc.sim.metrics import eta_index, phi_index
 from pnsmpc.sim.results import load_mat, save_mat
-
-
-@dataclass
-class _Step:
-    u: np.ndarray
-    status: str = "optimal"
-    path: str = "replay"
 
 
 class Replay:
@@ -34,7 +26,7 @@ class Replay:
     def step(self, x, load):
         np.testing.assert_array_equal(load, self.load[self.k])
         self.k += 1
-        return _Step(self.u[self.k - 1])
+        return ControlStep(u=self.u[self.k - 1], status="optimal", solve_time=0.0, path="replay")
 
 
 @pytest.mark.parametrize("key", EXPERIMENTS)

@@ -171,13 +171,12 @@ def _row(draw: RunDraw, variant: tuple[str, str, float], result: SimulationResul
             "sim_time": sim_time, "reason": reason}
 
 
-def _error_row(draw: RunDraw, variant: tuple[str, str, float], exc: BaseException) -> dict[str, Any]:
+def _error_row(draw: RunDraw, variant: tuple[str, str, float], reason: str) -> dict[str, Any]:
     row = dict.fromkeys(COLUMNS, float("nan"))
-    message = " ".join(str(exc).split())[:300]
     kind, mpc, F = variant
     row.update(scenario=draw.scenario, run=draw.run, F=F, controller=kind, mpc=mpc, seed=draw.seed,
                status="error", steps=0, steps_optimal=0, mismatch=draw.mismatch,
-               reason=f"{type(exc).__name__}: {message}")
+               reason=" ".join(reason.split())[:300])
     return row
 
 
@@ -204,7 +203,12 @@ def run_controller(config: StudyConfig, scenario: int, run: int, kind: str, mpc:
         with native_stdout_silenced():
             result = simulate_closed_loop(run_net, ctrl, plant_network=plant, measurement_noise=draw.noise)
     except RUN_ERRORS as exc:
-        return _error_row(draw, (kind, mpc, F), exc), None
+        return _error_row(draw, (kind, mpc, F), f"{type(exc).__name__}: {exc}"), None
+    if result.failure is not None:  # the harness rejected a step (or the controller raised): an error row
+        f = result.failure
+        row = _error_row(draw, (kind, mpc, F), f"{f.detail} (step {f.step}, {f.kind})")
+        row.update(steps=len(result.status), steps_optimal=sum(s == "optimal" for s in result.status))
+        return row, result
     return _row(draw, (kind, mpc, F), result, run_net, time.perf_counter() - start), result
 
 

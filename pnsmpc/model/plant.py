@@ -58,6 +58,31 @@ class Plant(Protocol):
         ...
 
 
+class SampledPlant:
+    """A plant given as a map ``x(k+1) = step(x(k), u, load)``, holding its state: a :class:`Plant`.
+
+    Parameters
+    ----------
+    sampled : ExactPlant, IntegratorPlant or SparseExactPlant
+        The map one sample ahead (its ``name`` is the plant's).
+    x0 : ndarray, shape (n,)
+        The initial state.
+    """
+
+    def __init__(self, sampled, x0: np.ndarray) -> None:
+        self.sampled = sampled
+        self.name = sampled.name
+        self._x = np.array(x0, dtype=float)
+
+    def measure(self) -> np.ndarray:
+        """The current state (a copy)."""
+        return self._x.copy()
+
+    def advance(self, u: np.ndarray, load: np.ndarray) -> None:
+        """One sample ahead with ``u`` and ``load`` held."""
+        self._x = self.sampled.step(self._x, u, load)
+
+
 class ExactPlant:
     """Exact sampled plant ``x(k+1) = A_D x + B_D u + L_D dP_L``.
 

@@ -6,18 +6,21 @@ At each sample t the controller sees the state ``x(t)`` and the current load
 
 from __future__ import annotations
 
+import math
 import time
+import traceback
 from collections.abc import Callable
 
 import numpy as np
 
 from pnsmpc.control.preflight import check_trajectories
 from pnsmpc.control.protocol import Controller, ControllerSpec
-from pnsmpc.errors import ControllerMismatchError, NetworkError
+from pnsmpc.errors import ControllerMismatchError, ModelError, NetworkError, PlantError
 from pnsmpc.model.continuous import ContinuousModel, continuous_model
 from pnsmpc.model.discretize import DiscreteModel
-from pnsmpc.model.plant import make_plant
+from pnsmpc.model.plant import PLANT_KINDS, Plant, SampledPlant, make_plant
 from pnsmpc.network.network import Network
+from pnsmpc.sim.checks import StepFailure, StepRejectedError, checked_step
 from pnsmpc.sim.metrics import eta_index, phi_index
 from pnsmpc.sim.results import SimulationResult, StepCommunication
 
@@ -29,7 +32,7 @@ def simulate_closed_loop(
     model: DiscreteModel | None = None,
     S: np.ndarray | None = None,
     label: str = "",
-    plant: str = "exact",
+    plant: str | Plant = "exact",
     x0: np.ndarray | None = None,
     on_step: Callable[[int], None] | None = None,
     plant_network: Network | None = None,
@@ -55,10 +58,12 @@ def simulate_closed_loop(
         when omitted). With a spec, it must equal the spec's S.
     label : str
         Controller label stored in the result, e.g. ``"MPCzero"`` (default: ``spec.label``).
-    plant : {"exact", "cvodes"}
-        Exact sampled plant or the cvodes-integrated one.
+    plant : {"exact", "cvodes", "exact_sparse"} or Plant
+        The exact sampled plant, the cvodes-integrated one, the sparse exact one, or an
+        object that owns its state (:class:`pnsmpc.model.plant.Plant`: ``measure()``,
+        ``advance(u, load)``; e.g. an external simulator), used for this one run.
     x0 : ndarray, optional
-        Initial state (zero by default, as in the benchmark).
+        Initial state of a plant given by name (zero by default, as in the benchmark).
     on_step : callable, optional
         Called with the step index after each step (progress display).
     plant_network : Network, optional
@@ -79,6 +84,11 @@ def simulate_closed_loop(
     Returns
     -------
     SimulationResult
+        Every step the controller returns is checked (:func:`pnsmpc.sim.checks.checked_step`:
+        a ControlStep, u of shape (M,), finite, within the input bounds, a known status). A
+        step that fails the check, or a plant that cannot advance, ends the run: the result
+        then has ``failure`` (a :class:`~pnsmpc.sim.checks.StepFailure`), the trajectory up
+        to that step (NaN after it), and eta and Phi NaN.
 
     Raises
     ------
@@ -100,26 +110,38 @@ def simulate_closed_loop(
         label = label or spec.label
     plant_net = _check_plant(network, plant_network, measurement_noise)
     cont: ContinuousModel = continuous_model(plant_net)
-    sim = make_plant(cont, plant, network.Ts)
+    sim = _plant(plant, cont, network, x0)
     T, n, M = network.Tsim, network.n_states, network.n_areas
     loads = network.load_profile()
     Ex, Eu = network.equilibrium_maps()
-    x = np.zeros((T + 1, n))
-    if x0 is not None:
-        x[0] = x0
-    u = np.zeros((T, M))
-    status, path, solve_time, step_extras = [], [], np.zeros(T), []
+    x = np.full((T + 1, n), np.nan)
+    u = np.full((T, M), np.nan)
+    status, path, solve_time, step_extras = [], [], np.full(T, np.nan), []
+    failure = None
+    u_max, ids = network.u_max, network.area_ids
     for k in range(T):
+        x[k] = sim.measure()
         start = time.perf_counter()
-        step = controller.step(x[k] if measurement_noise is None else x[k] + measurement_noise[k], loads[k])
+        try:
+            step = checked_step(controller, x[k] if measurement_noise is None else x[k] + measurement_noise[k],
+                                loads[k], k, u_max, ids)
+        except StepRejectedError as exc:
+            failure = exc.failure
+            break
         solve_time[k] = time.perf_counter() - start
         u[k] = step.u
         status.append(step.status)
-        path.append(getattr(step, "path", ""))
-        step_extras.append(getattr(step, "extras", None) or {})
-        x[k + 1] = sim.step(x[k], u[k], loads[k])
+        path.append(step.path)
+        step_extras.append(step.extras or {})
+        try:
+            sim.advance(u[k], loads[k])
+        except PlantError as exc:
+            failure = StepFailure(k, "plant", str(exc), traceback.format_exc())
+            break
         if on_step is not None:
             on_step(k)
+    else:
+        x[T] = sim.measure()
     xO, uO = loads @ Ex.T, loads @ Eu.T
     Q, R = network.Q_matrix(), network.R_matrix()
     setup = {"Ac": cont.A, "Bc": cont.B, "Lc": cont.L, "Cc": np.eye(n), "Dc": np.zeros((n, M)),
@@ -127,14 +149,27 @@ def simulate_closed_loop(
              "S": np.zeros((n, n)) if S is None else _dense(S)}
     if model is not None:
         setup.update(A=model.A, B=model.B, L=model.L)
+    complete = failure is None
     return SimulationResult(
         name=network.name, scheme=model.scheme if model is not None else "", controller=label,
         x=x, u=u, load=loads, xO=xO, uO=uO,
-        eta=eta_index(x, u, xO, uO, Q, R),
-        phi=phi_index(x[:, network.theta_indices()], plant_net.tie_indices(), network.Ts, T),
+        eta=eta_index(x, u, xO, uO, Q, R) if complete else math.nan,
+        phi=phi_index(x[:, network.theta_indices()], plant_net.tie_indices(), network.Ts, T) if complete else math.nan,
         status=status, path=path, solve_time=solve_time, Ts=network.Ts, N=network.mpc.N, setup=setup,
-        communication=StepCommunication.from_extras(step_extras, M),
+        communication=StepCommunication.from_extras(step_extras, M), plant=sim.name, failure=failure,
     )
+
+
+def _plant(plant: str | Plant, cont: ContinuousModel, network: Network, x0: np.ndarray | None) -> Plant:
+    """The plant the loop drives: a linear plant by name, started at ``x0``, or the caller's object."""
+    if isinstance(plant, str):
+        return SampledPlant(make_plant(cont, plant, network.Ts), np.zeros(network.n_states) if x0 is None else x0)
+    if not isinstance(plant, Plant):
+        raise ModelError(f"plant: expected one of {', '.join(PLANT_KINDS)} or an object with name, measure() "
+                         f"and advance(u, load), found {type(plant).__name__}")
+    if x0 is not None:
+        raise ModelError("x0: expected none with a plant object (the plant owns its state)")
+    return plant
 
 
 def _with_events(network, controller, rebuild, label, plant, x0, on_step, unsupported) -> SimulationResult:

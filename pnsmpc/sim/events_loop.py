@@ -24,6 +24,7 @@ network split into parts, or why the event was skipped). Result layout: :mod:`pn
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from typing import Any
@@ -36,6 +37,7 @@ from pnsmpc.errors import ControllerConfigError, NetworkError, PnsmpcError
 from pnsmpc.model.plant import EventPlant
 from pnsmpc.network.events import Event, initial_areas, ordered_events, restrict, state_indices
 from pnsmpc.network.network import Network
+from pnsmpc.sim.checks import StepFailure, StepRejectedError, checked_step
 from pnsmpc.sim.metrics import eta_index_present, phi_index_present
 from pnsmpc.sim.results import SimulationResult, StepCommunication
 
@@ -164,7 +166,8 @@ def simulate_with_events(
     u = np.full((T, M), np.nan)
     present = np.zeros((T + 1, M), dtype=bool)
     pending = ordered_events(network)
-    records, status, path, extras, solve_time = [], [], [], [], np.zeros(T)
+    records, status, path, extras, solve_time = [], [], [], [], np.full(T, np.nan)
+    failure = None
     for k in range(T + 1):
         ids, controller = _events_at(k, pending, network, ids, controller, rebuild, x, records)
         cols = [network.area_index(a) for a in ids]
@@ -173,19 +176,22 @@ def simulate_with_events(
             break
         rows = state_indices(network, ids)
         start = time.perf_counter()
-        step = controller.step(x[k, rows], loads[k, cols])
+        try:
+            step = checked_step(controller, x[k, rows], loads[k, cols], k, network.u_max[cols], ids)
+        except StepRejectedError as exc:
+            failure = exc.failure
+            break
         solve_time[k] = time.perf_counter() - start
         u[k, cols] = step.u
         status.append(step.status)
-        path.append(getattr(step, "path", ""))
-        extras.append(_full_extras(getattr(step, "extras", {}) or {}, cols, M))
+        path.append(step.path)
+        extras.append(_full_extras(step.extras or {}, cols, M))
         x[k + 1] = sim.step(ids, x[k], np.nan_to_num(u[k]), loads[k])
         if on_step is not None:
             on_step(k)
-    result = _result(network, x, u, loads, present, records, status, path, solve_time,
-                     label or (spec.label if spec is not None else ""), spec)
-    result.communication = StepCommunication.from_extras(extras, M)
-    return result
+    return _result(network, x, u, loads, present, records, status, path, solve_time,
+                   label or (spec.label if spec is not None else ""), spec,
+                   StepCommunication.from_extras(extras, M), failure, sim.kind)
 
 
 def _events_at(k: int, pending: list[Event], network: Network, ids: tuple[int, ...], controller: Any,
@@ -219,7 +225,8 @@ def _full_extras(extras: dict, cols: list[int], M: int) -> dict:
     return out
 
 
-def _result(network: Network, x, u, loads, present, records, status, path, solve_time, label, spec) -> SimulationResult:
+def _result(network: Network, x, u, loads, present, records, status, path, solve_time, label, spec,
+            communication: StepCommunication | None, failure: StepFailure | None, plant: str) -> SimulationResult:
     T = network.Tsim
     Ex, Eu = network.equilibrium_maps()
     load = np.where(present[:T], loads, np.nan)
@@ -230,7 +237,8 @@ def _result(network: Network, x, u, loads, present, records, status, path, solve
     return SimulationResult(
         name=network.name, scheme=spec.model.scheme if spec is not None else "", controller=label,
         x=x, u=u, load=load, xO=xO, uO=uO,
-        eta=eta_index_present(x, u, xO, uO, Q, R, present),
-        phi=phi_index_present(theta, network.tie_indices(), network.Ts, T, present),
+        eta=eta_index_present(x, u, xO, uO, Q, R, present) if failure is None else math.nan,
+        phi=phi_index_present(theta, network.tie_indices(), network.Ts, T, present) if failure is None else math.nan,
         status=status, path=path, solve_time=solve_time, Ts=network.Ts, N=network.mpc.N,
-        setup={"Q": Q, "R": R}, present=present, area_ids=network.area_ids, events=records)
+        setup={"Q": Q, "R": R}, present=present, area_ids=network.area_ids, events=records,
+        communication=communication, plant=plant, failure=failure)

@@ -26,6 +26,7 @@ import scipy.io as sio
 
 from pnsmpc.errors import ResultFileError
 from pnsmpc.io.atomic import atomic_path
+from pnsmpc.sim.checks import StepFailure
 
 SETUP_NAMES = ("Ac", "Bc", "Lc", "Cc", "Dc", "A", "B", "L", "C", "D", "Q", "R", "S")
 
@@ -74,6 +75,12 @@ class SimulationResult:
     events : list of dict
         Runs with events: ``{time, action, area, accepted, reason, redesigned, design_time,
         note}`` per event, in processing order.
+    plant : str
+        The plant that ran (``"exact"``, ``"cvodes"``, ... or a plant object's ``name``).
+    failure : StepFailure or None
+        Why the run ended before ``Tsim`` (:mod:`pnsmpc.sim.checks`): a rejected controller
+        step or a plant that could not advance. The arrays then hold NaN from that step on,
+        ``status`` and ``path`` the steps that ran, and ``eta``, ``phi`` are NaN.
     """
 
     name: str
@@ -97,15 +104,22 @@ class SimulationResult:
     present: np.ndarray | None = None
     area_ids: tuple[int, ...] = ()
     events: list[dict[str, Any]] = field(default_factory=list)
+    plant: str = "exact"
+    failure: StepFailure | None = None
 
     @property
     def Tsim(self) -> int:
         return self.u.shape[0]
 
     @property
+    def complete(self) -> bool:
+        """True when the run reached ``Tsim`` (no :attr:`failure`)."""
+        return self.failure is None
+
+    @property
     def all_optimal(self) -> bool:
-        """True when every step was solved to optimality."""
-        return all(s == "optimal" for s in self.status)
+        """True when the run is complete and every step was solved to optimality."""
+        return self.complete and all(s == "optimal" for s in self.status)
 
 
 @dataclass
@@ -169,7 +183,11 @@ def result_to_mat_dict(result: SimulationResult) -> dict[str, Any]:
         "status": np.array(result.status, dtype=object).reshape(-1, 1),
         "path": np.array(result.path, dtype=object).reshape(-1, 1),
         "scenario": result.name, "discretization": result.scheme, "controller": result.controller,
+        "plant": result.plant,
     })
+    if result.failure is not None:
+        f = result.failure
+        data["failure"] = {"step": float(f.step), "kind": f.kind, "detail": f.detail, "traceback": f.traceback}
     if result.communication is not None:
         c = result.communication
         data.update(iterations=c.iterations.reshape(-1, 1).astype(float), rounds=c.rounds.reshape(-1, 1).astype(float),
@@ -266,8 +284,22 @@ def load_mat(path: str | os.PathLike) -> SimulationResult:
         solve_time=np.asarray(data.get("solveTime", np.full((T, 1), np.nan)), dtype=float).ravel(),
         Ts=float(_get(data, "Ts", p)[0, 0]), N=int(_get(data, "N", p)[0, 0]),
         setup={name: np.asarray(data[name], dtype=float) for name in SETUP_NAMES if name in data},
+        plant=_text(data, "plant") or "exact", failure=_failure(data),
         **_event_fields(data, p, T, u.shape[1]),
     )
+
+
+def _failure(data: dict) -> StepFailure | None:
+    if "failure" not in data:
+        return None
+    item = np.asarray(data["failure"]).ravel()[0]
+
+    def text(name: str) -> str:
+        value = np.asarray(item[name]).ravel()
+        return str(value[0]) if value.size else ""
+
+    return StepFailure(step=int(np.asarray(item["step"]).ravel()[0]), kind=text("kind"), detail=text("detail"),
+                       traceback=text("traceback"))
 
 
 def _event_fields(data: dict, path: str, T: int, M: int) -> dict[str, Any]:
