@@ -41,6 +41,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
 
+from experiments.cli import OneLineErrorParser, UsageError
 from experiments.manifest import read_manifest, remove_stale, write_manifest
 from experiments.report import console_text, write_reports
 from experiments.runner import (
@@ -74,17 +75,6 @@ exit codes:
   130  interrupted"""
 _COST = {"full": 0, "diag": 1, "zero": 2}  # submission rank in a process pool
 _SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
-
-
-class UsageError(Exception):
-    """Bad command-line input: reported as one line on stderr, exit code 2."""
-
-
-class OneLineErrorParser(argparse.ArgumentParser):
-    """An argument parser whose usage errors are one line on stderr and exit code 2."""
-
-    def error(self, message: str) -> None:  # one line, no usage dump
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:

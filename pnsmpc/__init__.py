@@ -15,14 +15,15 @@ The usual path from a network file to a result is three lines::
 
 from pnsmpc.control.protocol import Controller, ControllerSpec, ControlStep
 from pnsmpc.errors import (
-                           ControllerConfigError,
-                           ControllerMismatchError,
-                           NetworkError,
-                           NetworkFileError,
-                           OutputWriteError,
-                           PnsmpcError,
-                           ResultFileError,
-                           TerminalDesignError,
+    ControllerConfigError,
+    DesignError,
+    ModelError,
+    NetworkError,
+    NetworkFileError,
+    OutputWriteError,
+    PlantError,
+    PnsmpcError,
+    ResultFileError,
 )
 from pnsmpc.factory import make_controller
 from pnsmpc.model.continuous import ContinuousModel, continuous_model
@@ -35,11 +36,11 @@ from pnsmpc.sim.metrics import eta_index, phi_index
 from pnsmpc.sim.results import SimulationResult, load_mat, save_mat
 
 __all__ = [
-    "ControlStep", "Controller", "ControllerConfigError", "ControllerMismatchError", "ControllerSpec",
-    "OutputWriteError", "TerminalDesignError", "make_controller",
-    "Area", "ContinuousModel", "DiscreteModel", "LoadStep", "MpcSettings", "Network", "NetworkError",
-    "NetworkFileError", "PnsmpcError", "ResultFileError", "SCENARIO_NAMES", "SimulationResult", "TieLine",
-    "continuous_model", "discretize", "discretize_by_integration", "eta_index", "load_mat", "load_scenario",
-    "phi_index", "read_network", "save_mat", "simulate_closed_loop", "write_network",
+    "Area", "ContinuousModel", "ControlStep", "Controller", "ControllerConfigError", "ControllerSpec", "DesignError",
+    "DiscreteModel", "LoadStep", "ModelError", "MpcSettings", "Network", "NetworkError", "NetworkFileError",
+    "OutputWriteError", "PlantError", "PnsmpcError", "ResultFileError", "SCENARIO_NAMES", "SimulationResult",
+    "TieLine", "continuous_model", "discretize", "discretize_by_integration", "eta_index", "load_mat",
+    "load_scenario", "make_controller", "phi_index", "read_network", "save_mat", "simulate_closed_loop",
+    "write_network",
 ]
 __version__ = "0.1.0"

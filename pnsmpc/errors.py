@@ -1,7 +1,17 @@
 """Exception hierarchy of pnsmpc.
 
 Every error the package raises on purpose derives from :class:`PnsmpcError`, so a
-caller can catch them all with one clause and still tell them apart.
+caller can catch them all with one clause and still tell them apart::
+
+    PnsmpcError
+    |-- NetworkError (ValueError)         a network that is inconsistent or cannot run
+    |   |-- NetworkFileError              ... read from a file (names the file)
+    |   `-- DesignError                   no certified (terminal or local) design for it
+    |-- ModelError (ValueError)           arrays of the wrong shape, kind or structure
+    |-- ControllerConfigError (ValueError) a controller that cannot be built or run as asked
+    |-- PlantError (RuntimeError)         a plant that cannot advance
+    |-- ResultFileError (ValueError)      a malformed results file
+    `-- OutputWriteError (OSError)        an output that cannot be written
 """
 
 from __future__ import annotations
@@ -45,12 +55,17 @@ class NetworkFileError(NetworkError):
         self.args = (f"{self.path}: {self}",)
 
 
-class MpcError(PnsmpcError):
-    """Base class of the MPC errors (:mod:`pnsmpc.mpc.problem` adds the problem and input errors)."""
 
 
-class SolverNotSupportedError(MpcError, ValueError):
-    """A QP solver name (or soft re-solve method) that the controller does not accept."""
+class DesignError(NetworkError):
+    """No certified design exists for this network, or none could be certified: a terminal
+    design (centralized or area by area) or a controller's local design. ``field`` names the
+    area's field when one is to blame (e.g. ``area[2].u_max``), else None."""
+
+
+class ModelError(PnsmpcError, ValueError):
+    """Data of the wrong shape, kind or structure given to a model, problem, QP, partition,
+    mailbox or controller step (the message names what was expected and what was found)."""
 
 
 class ResultFileError(PnsmpcError, ValueError):
@@ -58,14 +73,11 @@ class ResultFileError(PnsmpcError, ValueError):
 
 
 class ControllerConfigError(PnsmpcError, ValueError):
-    """A controller cannot be built as asked: unknown discretization, terminal design,
-    controller kind or option, or a user factory ``"package.module:factory"`` that cannot be
-    imported (the message names which)."""
+    """A controller cannot be built or run as asked: unknown discretization, terminal design,
+    controller kind, solver or option, a user factory ``"package.module:factory"`` that cannot
+    be imported, or a controller built for other settings (horizon, weights, model) than the
+    network it is run on (the message names which)."""
 
-
-class ControllerMismatchError(PnsmpcError, ValueError):
-    """A controller was built for other settings than the network it is run on: its horizon,
-    weights or model differ from the network's ``[mpc]`` (the message names which)."""
 
 
 class OutputWriteError(PnsmpcError, OSError):
@@ -86,13 +98,6 @@ class OutputWriteError(PnsmpcError, OSError):
         return self.strerror
 
 
-class TerminalDesignError(NetworkError):
-    """No certified terminal design for this network; the message names the area and field
-    (e.g. ``area[2].u_max``) instead of the LMI's row indexes."""
-
-
-class ModelError(PnsmpcError, ValueError):
-    """Model data of the wrong shape, kind or structure (names what was expected and found)."""
 
 
 class PlantError(PnsmpcError, RuntimeError):

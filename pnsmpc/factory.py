@@ -272,7 +272,7 @@ def make_controller(network: Network, discretization: str, mpc: str = "zero", *,
         Before any work, when the network cannot run (:func:`pnsmpc.control.preflight.check_network`:
         memory of the trajectories or of the QP, loads, a non-finite discretization),
         naming the field.
-    TerminalDesignError
+    DesignError
         When the terminal design fails (``mpc="full"``/``"diag"``), in the network's terms.
     """
     _check_names(network, discretization, mpc, controller)

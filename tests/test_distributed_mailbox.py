@@ -7,17 +7,17 @@ import pytest
 
 import pnsmpc
 from pnsmpc.distributed.common import make_mailbox
-from pnsmpc.distributed.mailbox import Mailbox, MailboxError
-from pnsmpc.errors import PnsmpcError
+from pnsmpc.distributed.mailbox import Mailbox
+from pnsmpc.errors import ModelError, PnsmpcError
 from pnsmpc.factory import make_controller
 
 
 def test_refuses_a_non_neighbour_and_counts_nothing():
     box = Mailbox([[1], [0, 2], [1]])
-    with pytest.raises(MailboxError, match="not a neighbour"):
+    with pytest.raises(ModelError, match="not a neighbour"):
         box.send(0, 2, [1.0, 2.0])
     assert box.floats.sum() == 0 and box.messages.sum() == 0
-    assert issubclass(MailboxError, PnsmpcError) and issubclass(MailboxError, ValueError)
+    assert issubclass(ModelError, PnsmpcError) and issubclass(ModelError, ValueError)
 
 
 def test_counts_and_reset_step():
@@ -28,7 +28,7 @@ def test_counts_and_reset_step():
     np.testing.assert_array_equal(box.floats, [0, 8, 0])
     np.testing.assert_array_equal(box.messages, [0, 2, 0])
     np.testing.assert_array_equal(box.receive(2, 1), np.arange(5.0))
-    with pytest.raises(MailboxError, match="no unread message"):
+    with pytest.raises(ModelError, match="no unread message"):
         box.receive(2, 1)
     box.reset_step()
     assert box.rounds == 0 and box.floats.sum() == 0
@@ -38,12 +38,12 @@ def test_counts_and_reset_step():
 def test_refuses_to_overwrite_an_unread_message():
     box = Mailbox([[1], [0]])
     box.send(0, 1, [1.0])
-    with pytest.raises(MailboxError, match="before 1 read"):
+    with pytest.raises(ModelError, match="before 1 read"):
         box.send(0, 1, [2.0])
 
 
 def test_refuses_an_asymmetric_graph():
-    with pytest.raises(MailboxError, match="not symmetric"):
+    with pytest.raises(ModelError, match="not symmetric"):
         Mailbox([[1], []])
 
 
@@ -55,7 +55,7 @@ def test_scenario1_non_neighbours_refused():
              if i != j and frozenset((i, j)) not in tied]
     assert pairs  # scenario 1 is a chain: some pairs are not tied
     for i, j in pairs:
-        with pytest.raises(MailboxError):
+        with pytest.raises(ModelError):
             box.send(i, j, [0.0])
 
 

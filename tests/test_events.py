@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pnsmpc.errors import NetworkError, NetworkFileError
+from pnsmpc.errors import ControllerConfigError, ModelError, NetworkError, NetworkFileError
 from pnsmpc.network.events import active_areas, event_notes, network_at, presence, segments
 from pnsmpc.network.netfile import network_from_text, network_to_text, read_network, write_network
 from pnsmpc.network.scenarios import load_scenario
@@ -332,7 +332,7 @@ def test_a_failed_rebuild_refuses_a_plug_in_and_holds_after_an_unplug():
 
 def test_typed_errors_for_an_unknown_event_plant_and_a_controller_that_cannot_be_rebuilt():
     """Deliberate errors are PnsmpcErrors (and ValueErrors for bad input), naming what was expected."""
-    from pnsmpc.errors import ControllerConfigError, ModelError, PnsmpcError
+    from pnsmpc.errors import PnsmpcError
     from pnsmpc.model.plant import EventPlant
     from pnsmpc.sim.events_loop import default_rebuild
 

@@ -85,15 +85,15 @@ def test_mismatched_controller_is_refused():
     net = pnsmpc.load_scenario("scenario1")
     ctrl = pnsmpc.make_controller(net, "D", "zero")
     other = dataclasses.replace(net, mpc=pnsmpc.MpcSettings(N=7))
-    with pytest.raises(pnsmpc.ControllerMismatchError, match=r"horizon N = 15, the network's mpc.N = 7"):
+    with pytest.raises(pnsmpc.ControllerConfigError, match=r"horizon N = 15, the network's mpc.N = 7"):
         pnsmpc.simulate_closed_loop(other, ctrl)
     weights = dataclasses.replace(net, mpc=pnsmpc.MpcSettings(R=2.0))
-    with pytest.raises(pnsmpc.ControllerMismatchError, match=r"R = 10.0, the network's mpc.R = 2.0"):
+    with pytest.raises(pnsmpc.ControllerConfigError, match=r"R = 10.0, the network's mpc.R = 2.0"):
         pnsmpc.simulate_closed_loop(weights, ctrl)
     dss = pnsmpc.discretize(pnsmpc.continuous_model(net), "Dss", net.Ts)
-    with pytest.raises(pnsmpc.ControllerMismatchError, match="model= differs"):
+    with pytest.raises(pnsmpc.ControllerConfigError, match="model= differs"):
         pnsmpc.simulate_closed_loop(net, ctrl, model=dss)
-    with pytest.raises(pnsmpc.ControllerMismatchError, match="S= differs"):
+    with pytest.raises(pnsmpc.ControllerConfigError, match="S= differs"):
         pnsmpc.simulate_closed_loop(net, ctrl, S=np.eye(16))
 
 

@@ -9,9 +9,9 @@ from conftest import SCENARIOS
 from scipy.sparse.csgraph import connected_components
 
 from pnsmpc import NetworkError, continuous_model, discretize, load_scenario, read_network, write_network
-from pnsmpc.errors import PnsmpcError
+from pnsmpc.errors import ModelError, PnsmpcError
 from pnsmpc.model.discretize import zoh
-from pnsmpc.model.partitioned import AreaBlocks, ModelError, PartitionedModel
+from pnsmpc.model.partitioned import AreaBlocks, PartitionedModel
 from pnsmpc.network.graph import CouplingGraph
 from pnsmpc.network.network import Area, Network, TieLine
 from pnsmpc.network.synthetic import ring_chords_edges, synthetic_network

@@ -9,7 +9,7 @@ import pnsmpc
 from pnsmpc.control.protocol import ControlStep
 from pnsmpc.errors import PlantError
 from pnsmpc.model.plant import ExactPlant, Plant, SampledPlant
-from pnsmpc.sim.checks import StepRejectedError, checked_step
+from pnsmpc.sim.checks import StepFailure, checked_step
 from pnsmpc.sim.results import load_mat, save_mat
 
 
@@ -70,12 +70,14 @@ def test_a_step_at_the_bound_within_the_tolerance_is_accepted():
     assert res.complete and res.failure is None and len(res.status) == net.Tsim
 
 
-def test_checked_step_raises_a_typed_error_naming_the_step():
+def test_checked_step_returns_the_failure_naming_the_step():
     net = pnsmpc.load_scenario(2)
-    ctrl = Scripted(net, 0, BAD["input_bound"][0])
-    with pytest.raises(StepRejectedError, match="step 7: input_bound: u\\[1\\]") as info:
-        checked_step(ctrl, np.zeros(20), np.zeros(5), 7, net.u_max, net.area_ids)
-    assert info.value.failure.step == 7
+    failure = checked_step(Scripted(net, 0, BAD["input_bound"][0]), np.zeros(20), np.zeros(5), 7, net.u_max,
+                           net.area_ids)
+    assert isinstance(failure, StepFailure) and str(failure).startswith("step 7: input_bound: u[1] = 0.650001")
+    assert failure.as_record() == {"step": 7, "kind": "input_bound", "detail": failure.detail, "traceback": ""}
+    good = checked_step(Scripted(net, -1, None), np.zeros(20), np.zeros(5), 7, net.u_max, net.area_ids)
+    assert isinstance(good, ControlStep) and good.status == "optimal"
 
 
 class Recording:

@@ -23,14 +23,8 @@ from lmi._distributed_local import (
     view,
 )
 from lmi.distributed import RUNG_ROUNDS, Subsystem, certify_global, check_plug_in, design_distributed, redesign
-from pnsmpc.mpc.distributed_terminal import (
-    DistributedTerminalError,
-    area_dss_blocks,
-    area_subsystems,
-    distributed_terminal,
-    plug_in,
-    unplug,
-)
+from pnsmpc.errors import DesignError
+from pnsmpc.mpc.distributed_terminal import area_dss_blocks, area_subsystems, distributed_terminal, plug_in, unplug
 from pnsmpc.network.network import TieLine
 from pnsmpc.network.synthetic import synthetic_network
 
@@ -212,7 +206,7 @@ def test_bad_input_is_named():
         design_distributed({**subs, 1: dataclasses.replace(subs[1], coupling={7: np.zeros((4, 1))})})
     with pytest.raises(LmiInfeasibleError, match=r"subsystem 3: input_bound\[0\]"):
         design_distributed({**subs, 3: dataclasses.replace(subs[3], input_bound=np.array([0.0]))})
-    with pytest.raises(DistributedTerminalError, match="area 1: u_max - input_margin"):
+    with pytest.raises(DesignError, match="area 1: u_max - input_margin"):
         area_subsystems(net, np.full(4, 0.5))
     design = design_distributed(subs)
     changed = {**subs, 1: dataclasses.replace(subs[1], Q=2 * subs[1].Q)}

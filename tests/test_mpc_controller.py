@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from pnsmpc.control.centralized import CentralizedMpc
-from pnsmpc.errors import PnsmpcError
-from pnsmpc.mpc.problem import MpcProblem, MpcProblemError, SolverNotSupportedError
+from pnsmpc.errors import ControllerConfigError, ModelError, PnsmpcError
+from pnsmpc.mpc.problem import MpcProblem
 from support.cvxpy_reference import ClarabelMpc
 from support.opti_reference import OptiReferenceMpc
 
@@ -140,25 +140,25 @@ def test_selectable_solvers_give_the_exact_answer(solver):
 
 @pytest.mark.parametrize("name", ["highs", "gurobi"])
 def test_refused_solvers(name):
-    with pytest.raises(SolverNotSupportedError, match=name):
+    with pytest.raises(ControllerConfigError, match=name):
         CentralizedMpc(scenario2(), solver=name)
 
 
 def test_problem_validation_messages():
     pb = scenario2()
-    with pytest.raises(MpcProblemError, match=r"L has shape \(20, 3\) but should be \(20, p\)|"
+    with pytest.raises(ModelError, match=r"L has shape \(20, 3\) but should be \(20, p\)|"
                                               r"Ex has shape"):
         MpcProblem(A=pb.A, B=pb.B, L=pb.L[:, :3], Q=pb.Q, R=pb.R, N=15, x_lower=pb.x_lower,
                    x_upper=pb.x_upper, u_lower=pb.u_lower, u_upper=pb.u_upper, Ex=pb.Ex,
                    Eu=pb.Eu)
-    with pytest.raises(MpcProblemError, match=r"R has shape \(4, 4\) but should be \(5, 5\)"):
+    with pytest.raises(ModelError, match=r"R has shape \(4, 4\) but should be \(5, 5\)"):
         MpcProblem(A=pb.A, B=pb.B, L=pb.L, Q=pb.Q, R=np.eye(4), N=15, x_lower=pb.x_lower,
                    x_upper=pb.x_upper, u_lower=pb.u_lower, u_upper=pb.u_upper, Ex=pb.Ex,
                    Eu=pb.Eu)
     with pytest.raises(PnsmpcError, match="terminal"):
         scenario2(terminal="box") if False else MpcProblem.for_power_network(
             pb.A, pb.B, pb.L, theta_max=0.1, u_max=U_MAX2, terminal="box")
-    with pytest.raises(MpcProblemError, match="needs S"):
+    with pytest.raises(ModelError, match="needs S"):
         MpcProblem.for_power_network(pb.A, pb.B, pb.L, theta_max=0.1, u_max=U_MAX2,
                                      terminal="full")
 

@@ -13,9 +13,9 @@ from scipy.optimize import linprog
 
 from pnsmpc.control.protocol import STATUSES
 from pnsmpc.distributed.pnp_dempc import PnpDempc, local_data
+from pnsmpc.errors import DesignError
 from pnsmpc.model.continuous import continuous_model
 from pnsmpc.model.discretize import discretize
-from pnsmpc.mpc.invariant import LocalDesignError
 from pnsmpc.network.events import Event, network_at, restrict
 from pnsmpc.network.network import LoadStep
 from pnsmpc.network.scenarios import load_scenario
@@ -197,7 +197,7 @@ def uncertifiable_pnp():
 
 def test_plug_in_that_cannot_be_certified_is_refused_and_the_run_goes_on():
     net = uncertifiable_pnp()
-    with pytest.raises(LocalDesignError, match="area 5"):
+    with pytest.raises(DesignError, match="area 5"):
         controller(restrict(net, (1, 2, 3, 4, 5)))  # area 5 alone cannot pass the local test
     res = simulate_closed_loop(net, controller(network_at(net, 0)))
     first, second = res.events

@@ -18,7 +18,7 @@ from pnsmpc.control.preflight import (
     trace_nonfinite,
     trajectory_bytes,
 )
-from pnsmpc.errors import NetworkError, TerminalDesignError
+from pnsmpc.errors import DesignError, NetworkError
 from pnsmpc.mpc.terminal import _in_network_terms
 
 
@@ -85,7 +85,7 @@ def test_overload_notes_and_terminal_refusal_in_network_terms():
     assert overload_notes(over) == [
         f"load_step[{k + 1}].level = 0.9 in area 2 exceeds area[2].u_max = 0.65: from sample "
         f"{steps[k].time} on the load cannot be balanced (steps 'infeasible_load', soft re-solve)"]
-    with pytest.raises(TerminalDesignError, match=rf"^area\[2\]\.u_max: terminal design 'diag': .* "
+    with pytest.raises(DesignError, match=rf"^area\[2\]\.u_max: terminal design 'diag': .* "
                                                   rf"\|dP_L\| = 0.9 \(load_step\[{k + 1}\]\.level\), "
                                                   r"found u_max = 0.65"):
         pnsmpc.make_controller(over, "D", "diag")

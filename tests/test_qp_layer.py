@@ -15,8 +15,9 @@ import pytest
 
 from pnsmpc import continuous_model, discretize
 from pnsmpc.control.centralized import CentralizedMpc
+from pnsmpc.errors import ModelError
 from pnsmpc.mpc.condensed import build_condensed, predicted_states
-from pnsmpc.mpc.problem import MpcInputError, MpcProblem
+from pnsmpc.mpc.problem import MpcProblem
 from pnsmpc.network.synthetic import synthetic_network
 
 DATA = np.load(Path(__file__).resolve().parent / "data" / "hycon2_reference.npz")
@@ -168,14 +169,14 @@ def test_exogenous_input_shape_is_checked_before_any_work():
     pb = scenario2(W=np.ones((20, 2)))
     ctrl = CentralizedMpc(pb)
     x, load = np.zeros(20), np.zeros(5)
-    with pytest.raises(MpcInputError, match=r"w is missing but should have shape \(15, 2\)"):
+    with pytest.raises(ModelError, match=r"w is missing but should have shape \(15, 2\)"):
         ctrl.step(x, load)
-    with pytest.raises(MpcInputError, match=r"w has shape \(15, 3\) but should be \(15, 2\)"):
+    with pytest.raises(ModelError, match=r"w has shape \(15, 3\) but should be \(15, 2\)"):
         ctrl.step(x, load, np.zeros((15, 3)))
     with pytest.raises(ValueError, match="finite"):
         ctrl.step(x, load, np.full((15, 2), np.nan))
     assert ctrl.status_counts == {}
-    with pytest.raises(MpcInputError, match=r"w has shape \(15, 2\) but should be \(15, 0\)"):
+    with pytest.raises(ModelError, match=r"w has shape \(15, 2\) but should be \(15, 0\)"):
         CentralizedMpc(scenario2()).step(x, load, np.zeros((15, 2)))
 
 
@@ -183,16 +184,15 @@ def test_exogenous_input_shape_is_checked_before_any_work():
 def test_formulations_without_exogenous_input_refuse_one(cls):
     """The sparse formulation and the cvxpy reference do not model W w(k): refused, not ignored."""
     from pnsmpc.control.sparse import SparseMpc
-    from pnsmpc.mpc.problem import MpcProblemError
     from support.cvxpy_reference import ClarabelMpc
 
     make = {"SparseMpc": SparseMpc, "ClarabelMpc": ClarabelMpc}[cls]
-    with pytest.raises(MpcProblemError, match=r"W has shape \(20, 2\) but should be \(20, 0\)"):
+    with pytest.raises(ModelError, match=r"W has shape \(20, 2\) but should be \(20, 0\)"):
         make(scenario2(W=np.ones((20, 2))))
 
 
 # --------------------------------------------------------------------------- the QP layer alone
-from pnsmpc.qp.parametric import ParametricQp, QpDataError  # noqa: E402
+from pnsmpc.qp.parametric import ParametricQp  # noqa: E402
 from pnsmpc.qp.soft import SoftQp  # noqa: E402
 from pnsmpc.qp.verified import VerifiedQpSolver  # noqa: E402
 
@@ -278,11 +278,11 @@ def test_add_cost_on_extra_parameters_equals_the_closed_form():
 
 
 def test_parametric_qp_validation_names_the_field():
-    with pytest.raises(QpDataError, match=r"F has shape \(3, 1\) but should be \(2, nth\)"):
+    with pytest.raises(ModelError, match=r"F has shape \(3, 1\) but should be \(2, nth\)"):
         ParametricQp(H=np.eye(2), F=np.zeros((3, 1)))
-    with pytest.raises(QpDataError, match=r"A has shape \(1, 3\) but should be \(ng, 2\)"):
+    with pytest.raises(ModelError, match=r"A has shape \(1, 3\) but should be \(ng, 2\)"):
         toy_qp(A=np.zeros((1, 3)))
-    with pytest.raises(QpDataError, match="lbz/ubz"):
+    with pytest.raises(ModelError, match="lbz/ubz"):
         toy_qp(lbz=[1.0, 0.0], ubz=[0.0, 0.0])
 
 

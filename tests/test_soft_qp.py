@@ -10,10 +10,11 @@ import pytest
 
 from pnsmpc import continuous_model, discretize, load_scenario
 from pnsmpc.control.centralized import CentralizedMpc
+from pnsmpc.errors import ControllerConfigError, ModelError
 from pnsmpc.factory import make_controller
-from pnsmpc.mpc.problem import MpcProblem, SolverNotSupportedError
+from pnsmpc.mpc.problem import MpcProblem
 from pnsmpc.qp import soft_daqp
-from pnsmpc.qp.parametric import ParametricQp, QpDataError
+from pnsmpc.qp.parametric import ParametricQp
 from pnsmpc.qp.soft import SoftQp
 from pnsmpc.qp.soft_daqp import DaqpSoftSolver
 from pnsmpc.qp.soft_dual import SoftDualSolver
@@ -141,13 +142,13 @@ def test_known_soft_solution_of_an_infeasible_qp(method, path):
 def test_soft_solvers_refuse_bad_data():
     qp = ParametricQp(H=np.diag([1.0, 0.0]), F=np.zeros((2, 1)), ubz=[1.0, 1.0])
     for solver in (SoftDualSolver, DaqpSoftSolver):
-        with pytest.raises(QpDataError, match=r"H \(2 x 2\) should be positive definite"):
+        with pytest.raises(ModelError, match=r"H \(2 x 2\) should be positive definite"):
             solver(qp, qp, 1e6, 1.0)
     qp = ParametricQp(H=np.eye(2), F=np.zeros((2, 1)))
     for solver in (SoftDualSolver, DaqpSoftSolver):
-        with pytest.raises(QpDataError, match="quadratic is 0.0 but should be > 0"):
+        with pytest.raises(ModelError, match="quadratic is 0.0 but should be > 0"):
             solver(qp, qp, 1e6, 0.0)
-    with pytest.raises(QpDataError, match=r"method is 'daqp' but should be one of \('auto', 'dual', 'layer', 'clarabel'\)"):
+    with pytest.raises(ModelError, match=r"method is 'daqp' but should be one of \('auto', 'dual', 'layer', 'clarabel'\)"):
         SoftQp(qp, method="daqp")
 
 
@@ -199,9 +200,9 @@ def test_equalities_are_soft_with_one_slack_for_both_sides():
 
 def test_controller_refuses_an_unknown_soft_method_before_any_work(questions):
     pb, _ = questions
-    with pytest.raises(SolverNotSupportedError, match=r"soft_method is 'daqp' but should be one of"):
+    with pytest.raises(ControllerConfigError, match=r"soft_method is 'daqp' but should be one of"):
         CentralizedMpc(pb, soft_method="daqp")
-    assert issubclass(SolverNotSupportedError, ValueError)
+    assert issubclass(ControllerConfigError, ValueError)
 
 
 @pytest.mark.parametrize("scenario", [1, 2, 3])

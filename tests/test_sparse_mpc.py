@@ -17,11 +17,12 @@ from pnsmpc.control import sparse as sparse_module
 from pnsmpc.control.centralized import CentralizedMpc
 from pnsmpc.control.sparse import SparseMpc, choose_formulation
 from pnsmpc.control.sparse_soft import SparseSoftQp
+from pnsmpc.errors import ControllerConfigError, ModelError
 from pnsmpc.io.native import native_stdout_silenced
-from pnsmpc.mpc.problem import MpcError, MpcProblem, SolverNotSupportedError
+from pnsmpc.mpc.problem import MpcProblem
 from pnsmpc.network.synthetic import synthetic_network
 from pnsmpc.qp.soft import SoftSolution
-from pnsmpc.qp.sparse_box import BoxQpDataError, KktFactorError, SparseBoxQp
+from pnsmpc.qp.sparse_box import SparseBoxQp
 from pnsmpc.settings import VERIFY_TOL
 
 
@@ -166,7 +167,7 @@ def test_box_qp_infeasible_and_singular():
     qp = SparseBoxQp(np.eye(2), np.ones((1, 2)), np.zeros(2), np.ones(2))
     assert qp.solve(np.zeros(2), np.array([3.0])).status == "infeasible"  # z1 + z2 = 3 with z <= 1
     assert qp.solve(np.zeros(2), np.array([1.5])).status == "optimal"
-    with pytest.raises(KktFactorError):
+    with pytest.raises(ModelError):
         SparseBoxQp(np.eye(2), np.array([[1.0, 1.0], [2.0, 2.0]]), np.zeros(2), np.ones(2))
 
 
@@ -271,9 +272,9 @@ def test_soft_answer_must_keep_the_hard_constraints():
 
 def test_soft_qp_refuses_indices_outside_the_problem():
     H, C = np.eye(3), np.ones((1, 3))
-    with pytest.raises(BoxQpDataError, match=r"soft_entries should index \[0, 3\) but holds 1..3"):
+    with pytest.raises(ModelError, match=r"soft_entries should index \[0, 3\) but holds 1..3"):
         SparseSoftQp(H, C, np.zeros(3), np.ones(3), [3, 1], [])
-    with pytest.raises(BoxQpDataError, match=r"terminal_rows should index \[0, 1\) but holds -1..-1"):
+    with pytest.raises(ModelError, match=r"terminal_rows should index \[0, 1\) but holds -1..-1"):
         SparseSoftQp(H, C, np.zeros(3), np.ones(3), [0], [-1])
 
 
@@ -294,15 +295,15 @@ def test_no_soft_re_solve_above_its_size(monkeypatch):
 def test_unreachable_terminal_refused_at_build():
     # N = 1 with x(1) = xO: 20 equations, 5 inputs
     _, pb = _problem(load_scenario(2), N=1)
-    with pytest.raises(KktFactorError, match="x\\(N\\) = xO"):
+    with pytest.raises(ModelError, match="x\\(N\\) = xO"):
         SparseMpc(pb)
 
 
 def test_bad_arguments():
     _, pb = _problem(load_scenario(1), "D")
-    with pytest.raises(SolverNotSupportedError, match="schur"):
+    with pytest.raises(ControllerConfigError, match="schur"):
         SparseMpc(pb, "daqp")
-    with pytest.raises(MpcError, match="x has shape"):
+    with pytest.raises(ModelError, match="x has shape"):
         SparseMpc(pb).step(np.zeros(3), np.zeros(pb.p))
 
 
@@ -312,7 +313,7 @@ def test_choose_formulation():
     assert choose_formulation(400, 15) == "sparse"   # M = 100
     assert choose_formulation(20, 100) == "sparse"   # long horizon
     assert choose_formulation(400, 15, "diag") == "condensed"  # the ellipsoid needs the SOCP path
-    with pytest.raises(MpcError, match="n_states"):
+    with pytest.raises(ModelError, match="n_states"):
         choose_formulation(0, 15)
-    with pytest.raises(MpcError, match="terminal"):
+    with pytest.raises(ModelError, match="terminal"):
         choose_formulation(400, 15, "box")

@@ -7,6 +7,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from benchmarks.scaling.child import CHILD_MEMORY_BYTES, run_in_child
+from pnsmpc.errors import ControllerConfigError
 
 __all__ = ["BARE_BUDGET", "CASE_KINDS", "CHILD_MEMORY_BYTES", "DEFAULT_BUDGET", "DEFAULT_CASES", "DEFAULT_SIZES",
            "DEFAULT_TOPOLOGIES", "LOOP_BUDGET", "SCALING_TSIM", "best_at", "case_failed", "case_metric",
@@ -30,7 +31,6 @@ SEED = 0
 def check_settings(sizes: Sequence[int], cases: Sequence[str], budget: float) -> str | None:
     """One-line message naming the bad option, or None when the settings can run."""
     from pnsmpc.control.sparse import SPARSE_SOLVERS
-    from pnsmpc.mpc.problem import SolverNotSupportedError
     from pnsmpc.qp.backend import check_solver_name
 
     if any(int(M) < 2 for M in sizes):
@@ -48,7 +48,7 @@ def check_settings(sizes: Sequence[int], cases: Sequence[str], budget: float) ->
             try:
                 for name in what.split("+"):
                     check_solver_name(name)
-            except SolverNotSupportedError as exc:
+            except ControllerConfigError as exc:
                 return f"--cases: {case!r}: {exc}"
     return None
 

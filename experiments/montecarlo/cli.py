@@ -28,27 +28,23 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from experiments.montecarlo.execution import SCHEME_PREFIXES, ClusterConnectError, run_study
+from experiments.cli import OneLineErrorParser, UsageError
+from experiments.montecarlo.execution import SCHEME_PREFIXES, run_study
 from experiments.montecarlo.plots import plot_study
 from experiments.montecarlo.replay import load_config, replay, save_worst
-from experiments.montecarlo.store import StudyFolderError, check_study
+from experiments.montecarlo.store import check_study
 from experiments.montecarlo.summary import markdown, safe_name, summarize, write_summary
 from experiments.montecarlo.task import StudyConfig, controller_for
-from experiments.sweep import OneLineErrorParser
 from lmi.errors import LmiError
 from pnsmpc.errors import PnsmpcError
 from pnsmpc.factory import MPC_NAMES
 from pnsmpc.model.discretize import SCHEMES
 from pnsmpc.network.scenarios import SCENARIO_NAMES
 
-__all__ = ["UsageError", "build_parser", "main"]
+__all__ = ["build_parser", "main"]
 
 SCENARIOS = tuple(range(1, len(SCENARIO_NAMES) + 1))
 DEFAULT_WORKERS = 2
-
-
-class UsageError(PnsmpcError, ValueError):
-    """Bad command-line input: one line on stderr, exit code 2, nothing written."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -198,7 +194,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         return _replay(argv[1:]) if argv[:1] == ["replay"] else _study(argv)
-    except (UsageError, StudyFolderError, ClusterConnectError) as exc:
+    except UsageError as exc:  # StudyFolderError and ClusterConnectError too
         print(f"python -m experiments.montecarlo: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -29,9 +29,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from experiments.cli import UsageError
 from experiments.montecarlo.store import append_rows, check_study, start_table, write_sorted
 from experiments.montecarlo.task import StudyConfig, run_chunk
-from pnsmpc.errors import PnsmpcError
 
 __all__ = ["QUIET_CLUSTER", "ClusterConnectError", "StudyOutcome", "auto_chunk", "chunks", "dask_client",
            "run_study"]
@@ -52,7 +52,7 @@ of 51 (measured on this machine, see docs/performance.md). For an external clust
 same on its processes, e.g. ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False``."""
 
 
-class ClusterConnectError(PnsmpcError, ConnectionError):
+class ClusterConnectError(UsageError, ConnectionError):
     """The Dask scheduler given could not be reached (before anything was written)."""
 
 

@@ -18,8 +18,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from experiments.cli import UsageError
 from experiments.montecarlo.task import COLUMNS, StudyConfig
-from pnsmpc.errors import PnsmpcError
 from pnsmpc.io.atomic import write_text_atomic
 
 __all__ = ["StudyFolderError", "append_rows", "check_study", "read_rows", "rows_to_csv", "sort_rows",
@@ -30,7 +30,7 @@ STR_COLUMNS = ("controller", "mpc", "status", "reason")
 STUDY_FILE, RUNS_FILE = "study.json", "runs.csv"
 
 
-class StudyFolderError(PnsmpcError, ValueError):
+class StudyFolderError(UsageError, ValueError):
     """The output folder holds another study, or files that cannot be read as one."""
 
 

@@ -40,8 +40,9 @@ import time
 import numpy as np
 
 from pnsmpc.control.protocol import ControllerSpec, ControlStep
+from pnsmpc.errors import ControllerConfigError, ModelError
 from pnsmpc.mpc.condensed import build_condensed
-from pnsmpc.mpc.problem import MpcError, MpcProblem, SolverNotSupportedError
+from pnsmpc.mpc.problem import MpcProblem
 from pnsmpc.mpc.socp import EllipsoidSocp
 from pnsmpc.qp.soft import SOFT_METHODS, SoftQp
 from pnsmpc.qp.verified import VerifiedQpSolver
@@ -79,8 +80,8 @@ class CentralizedMpc:
 
     Raises
     ------
-    MpcError
-        ``problem`` not an MpcProblem; SolverNotSupportedError (a ValueError too) for an
+    ModelError
+        ``problem`` not an MpcProblem; ControllerConfigError (a ValueError too) for an
         unknown ``soft_method``, before any work.
     """
 
@@ -89,9 +90,9 @@ class CentralizedMpc:
                  solver_options: dict | None = None, soft_method: str = "auto",
                  spec: ControllerSpec | None = None) -> None:
         if not isinstance(problem, MpcProblem):
-            raise MpcError(f"problem should be an MpcProblem, not {type(problem).__name__}")
+            raise ModelError(f"problem should be an MpcProblem, not {type(problem).__name__}")
         if soft_method not in SOFT_METHODS:
-            raise SolverNotSupportedError(f"soft_method is {soft_method!r} but should be one of {SOFT_METHODS}")
+            raise ControllerConfigError(f"soft_method is {soft_method!r} but should be one of {SOFT_METHODS}")
         self.problem = pb = problem
         self.spec = spec
         self.condensed = build_condensed(problem)
@@ -189,7 +190,7 @@ class CentralizedMpc:
 
         Raises
         ------
-        MpcInputError
+        ModelError
             x, load or w of the wrong shape or not finite (before any work).
         """
         t0 = time.perf_counter()

@@ -10,13 +10,20 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Protocol
+from typing import Literal, Protocol, get_args
 
 import numpy as np
 
-STATUSES = ("optimal", "infeasible_load", "infeasible", "solver_failed", "fallback_shifted",
-            "fallback_clipped")
-"""Step statuses. ``"optimal"`` always means: KKT-verified to the verification tolerance."""
+StepStatus = Literal["optimal", "infeasible_load", "infeasible", "solver_failed", "fallback_shifted",
+                     "fallback_clipped"]
+"""What a step achieved. ``"optimal"``: the controller's problem was solved and the answer
+KKT-verified to the verification tolerance; ``"infeasible_load"``: a load whose equilibrium
+input lies beyond an input bound; ``"infeasible"``: no feasible point (certified);
+``"solver_failed"``: no verified answer; ``"fallback_shifted"`` / ``"fallback_clipped"``: the
+previous plan shifted / the equilibrium input clipped was applied."""
+
+STATUSES: tuple[str, ...] = get_args(StepStatus)
+"""The step statuses, in order of :data:`StepStatus`."""
 
 
 @dataclass
@@ -27,7 +34,7 @@ class ControlStep:
     ----------
     u : ndarray, shape (m,)
         The input to apply now; always within the input bounds.
-    status : str
+    status : StepStatus
         One of :data:`STATUSES`.
     solve_time : float
         Wall time of the step [s].
@@ -52,7 +59,7 @@ class ControlStep:
     """
 
     u: np.ndarray
-    status: str
+    status: StepStatus
     solve_time: float
     path: str
     extras: dict = field(default_factory=dict)

@@ -64,7 +64,8 @@ import scipy.sparse as sp
 
 from pnsmpc.control.protocol import ControllerSpec, ControlStep
 from pnsmpc.control.sparse_soft import SparseSoftQp
-from pnsmpc.mpc.problem import MpcError, MpcProblem, MpcProblemError, SolverNotSupportedError
+from pnsmpc.errors import ControllerConfigError, ModelError
+from pnsmpc.mpc.problem import MpcProblem
 from pnsmpc.qp.sparse_box import SparseBoxQp, box_qp_kkt_residual
 from pnsmpc.settings import SPARSE_SOFT_MAX_VARIABLES, TERMINAL_LEVEL_RTOL, VERIFY_TOL
 
@@ -114,9 +115,9 @@ def choose_formulation(n_states: int, N: int, terminal: str = "zero") -> str:
     """
     for name, value in (("n_states", n_states), ("N", N)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-            raise MpcError(f"{name} is {value!r} but should be an integer >= 1")
+            raise ModelError(f"{name} is {value!r} but should be an integer >= 1")
     if terminal not in ("zero", "ellipsoid", "full", "diag"):
-        raise MpcError(f"terminal is {terminal!r} but should be one of zero, ellipsoid, full, diag")
+        raise ModelError(f"terminal is {terminal!r} but should be one of zero, ellipsoid, full, diag")
     if terminal != "zero":
         return "condensed"
     return "condensed" if n_states <= CONDENSED_MAX_STATES and N <= CONDENSED_MAX_HORIZON else "sparse"
@@ -215,15 +216,15 @@ class SparseMpc:
     def __init__(self, problem: MpcProblem, solver: str = "schur", *, solver_options: dict | None = None,
                  warm_start: bool = True, tol: float = VERIFY_TOL, spec: ControllerSpec | None = None) -> None:
         if not isinstance(problem, MpcProblem):
-            raise MpcError(f"problem should be an MpcProblem, not {type(problem).__name__}")
+            raise ModelError(f"problem should be an MpcProblem, not {type(problem).__name__}")
         key = str(solver).lower()
         if key not in SPARSE_SOLVERS:
-            raise SolverNotSupportedError(
+            raise ControllerConfigError(
                 f"sparse solver {solver!r} is not supported; choose one of {list(SPARSE_SOLVERS)}")
         if key == "schur" and solver_options:
-            raise SolverNotSupportedError("solver_options apply to the casadi.conic plugins, not to 'schur'")
+            raise ControllerConfigError("solver_options apply to the casadi.conic plugins, not to 'schur'")
         if problem.q:
-            raise MpcProblemError(f"SparseMpc does not take an exogenous input; W has shape {problem.W.shape} "
+            raise ModelError(f"SparseMpc does not take an exogenous input; W has shape {problem.W.shape} "
                                   f"but should be ({problem.n}, 0)")
         self.problem = pb = problem
         self.spec = spec
@@ -337,7 +338,7 @@ class SparseMpc:
         x, load = self._check_inputs(x, load)
         ok, z, info = self._solve(*self.qp_data(x, load))
         if not ok:
-            raise MpcError(f"sparse QP ({self.solver_name}) has no verified solution: {info.get('detail')}")
+            raise ModelError(f"sparse QP ({self.solver_name}) has no verified solution: {info.get('detail')}")
         return self._unpack(z, x, load)
 
     def _unpack(self, z, x, load):
@@ -351,12 +352,12 @@ class SparseMpc:
     def _check_inputs(self, x, load):
         pb = self.problem
         if np.shape(x) != (pb.n,):
-            raise MpcError(f"x has shape {np.shape(x)} but should be ({pb.n},)")
+            raise ModelError(f"x has shape {np.shape(x)} but should be ({pb.n},)")
         if np.shape(load) != (pb.p,):
-            raise MpcError(f"load has shape {np.shape(load)} but should be ({pb.p},)")
+            raise ModelError(f"load has shape {np.shape(load)} but should be ({pb.p},)")
         x, load = np.asarray(x, dtype=float), np.asarray(load, dtype=float)
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(load))):
-            raise MpcError("x and load should be finite")
+            raise ModelError("x and load should be finite")
         return x, load
 
     def step(self, x, load) -> ControlStep:

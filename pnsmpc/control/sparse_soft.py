@@ -24,9 +24,9 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
+from pnsmpc.errors import ModelError
 from pnsmpc.qp.clarabel_solver import clarabel_settings
 from pnsmpc.qp.soft import SoftSolution
-from pnsmpc.qp.sparse_box import BoxQpDataError
 from pnsmpc.settings import SOFT_CLARABEL_TOL, SOFT_PENALTY, SOFT_QUADRATIC, VERIFY_TOL
 
 __all__ = ["SparseSoftQp"]
@@ -50,7 +50,7 @@ class SparseSoftQp:
 
     Raises
     ------
-    BoxQpDataError
+    ModelError
         ``soft_entries`` or ``terminal_rows`` outside z or the rows of C.
     """
 
@@ -62,7 +62,7 @@ class SparseSoftQp:
         T = np.unique(np.asarray(terminal_rows, dtype=int))
         for name, idx, n in (("soft_entries", S, nz), ("terminal_rows", T, ne)):
             if idx.size and not (0 <= idx[0] and idx[-1] < n):
-                raise BoxQpDataError(f"{name} should index [0, {n}) but holds {idx[0]}..{idx[-1]}")
+                raise ModelError(f"{name} should index [0, {n}) but holds {idx[0]}..{idx[-1]}")
         D = np.setdiff1d(np.arange(ne), T)
         hard = np.setdiff1d(np.arange(nz), S)
         self.rho = float(rho)

@@ -31,8 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from lmi import LmiError
-from pnsmpc.distributed.partition import AreaBlocks, PartitionError
-from pnsmpc.errors import PnsmpcError
+from pnsmpc.distributed.partition import AreaBlocks
+from pnsmpc.errors import ModelError, PnsmpcError
 from pnsmpc.model.discretize import DiscreteModel
 from pnsmpc.model.partitioned import AreaBlocks as ModelBlocks
 from pnsmpc.model.partitioned import PartitionedModel
@@ -92,7 +92,7 @@ def relabel(blocks: AreaBlocks, before: Network, after: Network) -> AreaBlocks:
 
     Raises
     ------
-    PartitionError
+    ModelError
         If the area's neighbours in ``after`` differ from those of the blocks.
     """
     area_id = before.area_ids[blocks.index]
@@ -100,7 +100,7 @@ def relabel(blocks: AreaBlocks, before: Network, after: Network) -> AreaBlocks:
     nbrs = tuple(after.area_index(before.area_ids[j]) for j in blocks.neighbours)
     expected = tuple(sorted(j for j, _ in after.neighbours(i)))
     if nbrs != expected:
-        raise PartitionError(f"area {area_id}: its neighbours changed ({[after.area_ids[j] for j in expected]} "
+        raise ModelError(f"area {area_id}: its neighbours changed ({[after.area_ids[j] for j in expected]} "
                              f"after the event), so its local model must be rebuilt, not kept")
     return dataclasses.replace(blocks, index=i, neighbours=nbrs)
 

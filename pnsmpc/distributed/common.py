@@ -22,17 +22,15 @@ import scipy.linalg
 from pnsmpc.control.protocol import ControllerSpec, ControlStep
 from pnsmpc.distributed.local_qp import LocalModel, LocalSolver, build_local_qp
 from pnsmpc.distributed.mailbox import Mailbox
-from pnsmpc.errors import PnsmpcError
+from pnsmpc.errors import ModelError
 from pnsmpc.model.discretize import DiscreteModel
 from pnsmpc.network.layout import STATES_PER_AREA as NX
 from pnsmpc.network.network import Network
 
-__all__ = ["LocalSettings", "DistributedInputError", "distributed_spec", "local_settings", "check_measurement",
-           "make_mailbox", "step_result", "shift", "plain_local_solver", "clipped_equilibrium"]
+__all__ = ["LocalSettings", "check_measurement", "clipped_equilibrium", "distributed_spec", "local_settings",
+           "make_mailbox", "plain_local_solver", "shift", "step_result"]
 
 
-class DistributedInputError(PnsmpcError, ValueError):
-    """A state or load of the wrong shape or with non-finite entries."""
 
 
 @dataclass(frozen=True)
@@ -78,11 +76,11 @@ def check_measurement(x: np.ndarray, load: np.ndarray, M: int) -> tuple[np.ndarr
     x = np.asarray(x, dtype=float)
     load = np.asarray(load, dtype=float)
     if x.shape != (NX * M,):
-        raise DistributedInputError(f"x has shape {x.shape} but should be ({NX * M},)")
+        raise ModelError(f"x has shape {x.shape} but should be ({NX * M},)")
     if load.shape != (M,):
-        raise DistributedInputError(f"load has shape {load.shape} but should be ({M},)")
+        raise ModelError(f"load has shape {load.shape} but should be ({M},)")
     if not (math.isfinite(x.sum()) and math.isfinite(load.sum())):
-        raise DistributedInputError("x and load should be finite")
+        raise ModelError("x and load should be finite")
     return x.reshape(M, NX), load
 
 

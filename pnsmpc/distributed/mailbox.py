@@ -3,7 +3,7 @@
 A :class:`Mailbox` is built from the coupling graph (an area's neighbours are the areas it
 shares a tie-line with). Local controllers exchange data only through it:
 ``send(src, dst, payload)`` refuses a destination that is not a neighbour of ``src`` with
-:class:`MailboxError`, and ``receive(dst, src)`` takes the payload ``src`` sent to ``dst``
+:class:`ModelError`, and ``receive(dst, src)`` takes the payload ``src`` sent to ``dst``
 out of the box. A channel holds one message: sending onto an unread one is refused too,
 so a message can never be silently overwritten before it is read. Per step (between two :meth:`Mailbox.reset_step` calls) it counts the
 communication rounds, and the messages and floats each area sent.
@@ -15,14 +15,11 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from pnsmpc.errors import PnsmpcError
+from pnsmpc.errors import ModelError
 
-__all__ = ["Mailbox", "MailboxError"]
+__all__ = ["Mailbox"]
 
 
-class MailboxError(PnsmpcError, ValueError):
-    """A send to a non-neighbour or onto an unread message, an unknown area, or a receive
-    with nothing to read."""
 
 
 class Mailbox:
@@ -48,9 +45,9 @@ class Mailbox:
         for i, nb in enumerate(self.neighbours):
             for j in nb:
                 if not 0 <= j < M or j == i:
-                    raise MailboxError(f"neighbours[{i}] contains {j}, expected areas 0..{M - 1} other than {i}")
+                    raise ModelError(f"neighbours[{i}] contains {j}, expected areas 0..{M - 1} other than {i}")
                 if i not in self.neighbours[j]:
-                    raise MailboxError(f"neighbours is not symmetric: {j} in neighbours[{i}] "
+                    raise ModelError(f"neighbours is not symmetric: {j} in neighbours[{i}] "
                                        f"but {i} not in neighbours[{j}]")
         self._box: dict[tuple[int, int], np.ndarray] = {}
         self._messages = [0] * M  # plain ints: cheaper to count than numpy scalars
@@ -71,14 +68,14 @@ class Mailbox:
 
     def _check_area(self, name: str, value: int) -> None:
         if not 0 <= value < self.n_areas:
-            raise MailboxError(f"{name} is {value}, expected an area 0..{self.n_areas - 1}")
+            raise ModelError(f"{name} is {value}, expected an area 0..{self.n_areas - 1}")
 
     def send(self, src: int, dst: int, payload: np.ndarray) -> None:
         """Deliver ``payload`` (an array of floats) from area ``src`` to its neighbour ``dst``.
 
         Raises
         ------
-        MailboxError
+        ModelError
             When ``dst`` is not a neighbour of ``src``, or the last message from ``src`` to
             ``dst`` is still unread (nothing is delivered or counted).
         """
@@ -86,10 +83,10 @@ class Mailbox:
             self._check_area("src", src)
             self._check_area("dst", dst)
         if dst not in self.neighbours[src]:
-            raise MailboxError(f"area {src} may not send to area {dst}: not a neighbour "
+            raise ModelError(f"area {src} may not send to area {dst}: not a neighbour "
                                f"(neighbours of {src}: {sorted(self.neighbours[src])})")
         if (src, dst) in self._box:
-            raise MailboxError(f"area {src} sends to area {dst} before {dst} read the previous message")
+            raise ModelError(f"area {src} sends to area {dst} before {dst} read the previous message")
         data = np.array(payload, dtype=float).ravel()  # a copy: the sender may reuse its array
         self._box[(src, dst)] = data
         self._messages[src] += 1
@@ -100,7 +97,7 @@ class Mailbox:
         try:
             return self._box.pop((src, dst))
         except KeyError:
-            raise MailboxError(f"area {dst} has no unread message from area {src}") from None
+            raise ModelError(f"area {dst} has no unread message from area {src}") from None
 
     def new_round(self) -> None:
         """Count one communication round (every area may send once per neighbour)."""

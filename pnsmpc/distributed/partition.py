@@ -17,19 +17,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pnsmpc.errors import PnsmpcError
+from pnsmpc.errors import ModelError
 from pnsmpc.model.continuous import ContinuousModel
 from pnsmpc.model.discretize import DiscreteModel, zoh
 from pnsmpc.network.layout import STATES_PER_AREA as NX
 from pnsmpc.network.network import Network
 
-__all__ = ["AreaBlocks", "PartitionError", "partition_dss", "decentralized_area_model"]
+__all__ = ["AreaBlocks", "partition_dss", "decentralized_area_model"]
 
 THETA = 0
 
 
-class PartitionError(PnsmpcError, ValueError):
-    """The model does not have the Dss structure the local controllers need."""
 
 
 @dataclass(frozen=True)
@@ -66,7 +64,7 @@ def partition_dss(model: DiscreteModel, network: Network) -> list[AreaBlocks]:
 
     Raises
     ------
-    PartitionError
+    ModelError
         When the model is not Dss, its shapes do not match the network, an off-diagonal
         block has a nonzero entry outside the neighbour's angle column, or a non-neighbour
         block is nonzero.
@@ -74,14 +72,14 @@ def partition_dss(model: DiscreteModel, network: Network) -> list[AreaBlocks]:
     M = network.n_areas
     n = NX * M
     if model.scheme != "Dss":
-        raise PartitionError(f"model.scheme is {model.scheme!r}, expected 'Dss' (with D every area "
+        raise ModelError(f"model.scheme is {model.scheme!r}, expected 'Dss' (with D every area "
                              "is coupled to every other)")
     pm = getattr(model, "partition", None)
     if pm is not None:
         return _from_partitioned(pm, network)
     for name, mat, shape in (("A", model.A, (n, n)), ("B", model.B, (n, M)), ("L", model.L, (n, M))):
         if np.shape(mat) != shape:
-            raise PartitionError(f"model.{name} has shape {np.shape(mat)} but should be {shape}")
+            raise ModelError(f"model.{name} has shape {np.shape(mat)} but should be {shape}")
     out = []
     for i in range(M):
         nbrs = tuple(sorted(j for j, _ in network.neighbours(i)))
@@ -92,14 +90,14 @@ def partition_dss(model: DiscreteModel, network: Network) -> list[AreaBlocks]:
             off = np.delete(block, THETA, axis=1)
             scale = max(1.0, float(np.abs(block).max()))
             if np.abs(off).max() > 1e-12 * scale:
-                raise PartitionError(f"model.A block ({i}, {j}) depends on states of area {j} other "
+                raise ModelError(f"model.A block ({i}, {j}) depends on states of area {j} other "
                                      f"than its angle (max |entry| {np.abs(off).max():.3g})")
             if j not in nbrs and np.abs(block).max() > 0.0:
-                raise PartitionError(f"model.A block ({i}, {j}) is nonzero but areas {i} and {j} "
+                raise ModelError(f"model.A block ({i}, {j}) is nonzero but areas {i} and {j} "
                                      "share no tie-line")
         b = model.B[_rows(i), i].copy()
         if np.abs(np.delete(model.B[_rows(i)], i, axis=1)).max(initial=0.0) > 0.0:
-            raise PartitionError(f"model.B rows of area {i} depend on other areas' inputs")
+            raise ModelError(f"model.B rows of area {i} depend on other areas' inputs")
         a = np.column_stack([model.A[_rows(i), NX * j + THETA] for j in nbrs]) if nbrs \
             else np.zeros((NX, 0))
         out.append(AreaBlocks(index=i, A=model.A[_rows(i), _rows(i)].copy(), b=b,
@@ -110,16 +108,16 @@ def partition_dss(model: DiscreteModel, network: Network) -> list[AreaBlocks]:
 def _from_partitioned(pm, network: Network) -> list[AreaBlocks]:
     """The blocks from a :class:`pnsmpc.model.partitioned.PartitionedModel` (O(M + E))."""
     if pm.n_areas != network.n_areas:
-        raise PartitionError(f"model.partition has {pm.n_areas} areas but the network has {network.n_areas}")
+        raise ModelError(f"model.partition has {pm.n_areas} areas but the network has {network.n_areas}")
     if not pm.angle_only():
-        raise PartitionError("model.partition: an A_ij block depends on a neighbour's states other "
+        raise ModelError("model.partition: an A_ij block depends on a neighbour's states other "
                              "than its angle")
     out = []
     for i in range(pm.n_areas):
         coupling = pm.A_ij(i)
         expected = sorted(j for j, _ in network.neighbours(i))
         if sorted(coupling) != expected:
-            raise PartitionError(f"model.partition: area {i} is coupled to {sorted(coupling)} but its "
+            raise ModelError(f"model.partition: area {i} is coupled to {sorted(coupling)} but its "
                                  f"tie-line neighbours are {expected}")
         nbrs = tuple(expected)
         a = np.column_stack([coupling[j][:, THETA] for j in nbrs]) if nbrs else np.zeros((NX, 0))

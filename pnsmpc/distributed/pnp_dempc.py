@@ -44,10 +44,10 @@ import scipy.linalg as sla
 
 from pnsmpc.control.protocol import ControllerSpec, ControlStep
 from pnsmpc.distributed.common import equilibrium_outside
-from pnsmpc.errors import ControllerConfigError
+from pnsmpc.errors import ControllerConfigError, DesignError
 from pnsmpc.model.continuous import continuous_model
 from pnsmpc.model.discretize import DiscreteModel, discretize
-from pnsmpc.mpc.invariant import LocalDesign, LocalDesignError, design_local, local_check
+from pnsmpc.mpc.invariant import LocalDesign, design_local, local_check
 from pnsmpc.network.layout import STATES_PER_AREA, THETA
 from pnsmpc.network.network import Network
 from pnsmpc.qp.parametric import ParametricQp
@@ -215,7 +215,7 @@ class PnpDempc:
     ------
     ControllerConfigError
         If the model is not Dss.
-    LocalDesignError
+    DesignError
         If an area fails the local test (the message names the area and the conditions).
     """
 
@@ -234,8 +234,8 @@ class PnpDempc:
         data = local_data(network, model, area_id)
         try:
             design = _design(data, network, self.opts, K)
-        except LocalDesignError as exc:
-            raise LocalDesignError(f"area {area_id}: {exc.reason}") from exc
+        except DesignError as exc:
+            raise DesignError(None, f"area {area_id}: {exc.detail}") from exc
         s = network.mpc
         return LocalTubeMpc(data, design, np.diag(s.Q), float(s.R), int(s.N), self.opts.solver)
 
@@ -304,7 +304,7 @@ class PnpDempc:
         for a in changed:
             try:
                 new[a] = self._redesign(network_after, model, a, event.action, notes)
-            except LocalDesignError as exc:
+            except DesignError as exc:
                 if event.action == "plug_in":
                     return {"accepted": False, "reason": f"plug-in test failed: {exc}", "redesigned": [],
                             "design_time": time.perf_counter() - start}
@@ -323,7 +323,7 @@ class PnpDempc:
                 out = self._make(network, model, a, self.local[a].design.K)
                 notes.append(f"area {a}: local check passed with its current gain (tube and terminal set recomputed)")
                 return out
-            except LocalDesignError as exc:
+            except DesignError as exc:
                 notes.append(f"{exc}: gain redesigned")
         out = self._make(network, model, a, None)
         notes.append(f"area {a}: designed (dtheta weight x{out.design.weight_scale:g}, tightening gains "

@@ -19,8 +19,9 @@ import scipy.linalg
 import scipy.sparse as sp
 from threadpoolctl import threadpool_limits
 
+from pnsmpc.errors import ModelError
 from pnsmpc.model.continuous import ContinuousModel
-from pnsmpc.model.partitioned import AreaBlocks, ModelError, PartitionedModel
+from pnsmpc.model.partitioned import AreaBlocks, PartitionedModel
 
 __all__ = ["SCHEMES", "DiscreteModel", "discretize", "discretize_by_integration", "dss_partition", "zoh"]
 

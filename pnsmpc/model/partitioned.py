@@ -39,7 +39,7 @@ from pnsmpc.errors import ModelError, NetworkError
 from pnsmpc.network.graph import unique_positions
 from pnsmpc.network.layout import STATES_PER_AREA, THETA
 
-__all__ = ["AreaBlocks", "KINDS", "ModelError", "PartitionedModel"]
+__all__ = ["AreaBlocks", "KINDS", "PartitionedModel"]
 
 #: what a partitioned model describes
 KINDS = ("continuous", "Dss")

@@ -27,7 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from pnsmpc.mpc.problem import MpcProblem, MpcProblemError
+from pnsmpc.errors import ModelError
+from pnsmpc.mpc.problem import MpcProblem
 from pnsmpc.qp.parametric import ParametricQp
 
 __all__ = ["CondensedQp", "build_condensed", "predicted_states"]
@@ -232,7 +233,7 @@ def predicted_states(problem: MpcProblem, k: int, rows=None) -> tuple[np.ndarray
     """
     pb = problem
     if isinstance(k, bool) or int(k) != k or not 0 <= int(k) <= pb.N:
-        raise MpcProblemError(f"k is {k!r} but should be an integer in 0..{pb.N}")
+        raise ModelError(f"k is {k!r} but should be an integer in 0..{pb.N}")
     k = int(k)
     idx = np.arange(pb.n) if rows is None else np.asarray(rows, dtype=int).ravel()
     P = _powers(_operator(pb.A), pb.B, k)

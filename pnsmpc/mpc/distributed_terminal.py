@@ -35,18 +35,15 @@ from lmi.distributed import (
     check_unplug,
     design_distributed,
 )
-from pnsmpc.errors import PnsmpcError
+from pnsmpc.errors import DesignError
 from pnsmpc.model.area import area_function
 from pnsmpc.model.discretize import zoh
 from pnsmpc.network.layout import STATES_PER_AREA, THETA
 from pnsmpc.network.network import Network
 
-__all__ = ["DistributedTerminal", "DistributedTerminalError", "area_dss_blocks", "area_subsystems",
-           "distributed_terminal", "plug_in", "unplug"]
+__all__ = ["DistributedTerminal", "area_dss_blocks", "area_subsystems", "distributed_terminal", "plug_in", "unplug"]
 
 
-class DistributedTerminalError(PnsmpcError, ValueError):
-    """The distributed terminal design of a network failed; the message names the area (by id)."""
 
 
 @dataclass
@@ -114,11 +111,11 @@ def _margins(network: Network, input_margin) -> np.ndarray:
     if isinstance(input_margin, Mapping):
         missing = [a for a in network.area_ids if a not in input_margin]
         if missing:
-            raise DistributedTerminalError(f"input_margin has no entry for area(s) {missing}")
+            raise DesignError(None, f"input_margin has no entry for area(s) {missing}")
         return np.array([float(input_margin[a]) for a in network.area_ids])
     margin = np.asarray(input_margin, dtype=float).reshape(-1)
     if margin.shape != (M,):
-        raise DistributedTerminalError(f"input_margin has shape {margin.shape} but should be ({M},)")
+        raise DesignError(None, f"input_margin has shape {margin.shape} but should be ({M},)")
     return margin
 
 
@@ -148,7 +145,7 @@ def area_subsystems(network: Network, input_margin: np.ndarray | Mapping | None 
         xb[THETA] = area.theta_max
         ub = area.u_max - margin[i]
         if not ub > 0:
-            raise DistributedTerminalError(f"area {area.id}: u_max - input_margin = {ub:.3g} must be > 0")
+            raise DesignError(None, f"area {area.id}: u_max - input_margin = {ub:.3g} must be > 0")
         subs[area.id] = Subsystem(Ad, b, Q, R, H, coupling, xb, np.array([ub]))
     return subs
 
@@ -165,13 +162,13 @@ def distributed_terminal(network: Network, input_margin: np.ndarray | None = Non
 
     Raises
     ------
-    DistributedTerminalError
+    DesignError
         The design failed; the message names the area id(s) (from :mod:`lmi`'s error).
     """
     try:
         design = design_distributed(area_subsystems(network, input_margin), max_iterations=max_iterations)
     except LmiError as exc:
-        raise DistributedTerminalError(f"network {network.name!r}: distributed terminal design failed: {exc}") from exc
+        raise DesignError(None, f"network {network.name!r}: distributed terminal design failed: {exc}") from exc
     return _result(design)
 
 

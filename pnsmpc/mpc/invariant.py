@@ -40,9 +40,9 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.optimize import linprog
 
-from pnsmpc.errors import PnsmpcError
+from pnsmpc.errors import DesignError
 
-__all__ = ["LocalDesign", "LocalDesignError", "design_local", "local_check", "tightening"]
+__all__ = ["LocalDesign", "design_local", "local_check", "tightening"]
 
 TERMS = 200
 """Terms of sigma(inf) computed exactly; the rest is bounded (module docstring)."""
@@ -50,12 +50,6 @@ MAX_TERMINAL_ROWS = 120
 """Largest m* tried for the terminal set before the design is refused."""
 
 
-class LocalDesignError(PnsmpcError):
-    """No local design passes the local test; ``reason`` says which condition failed."""
-
-    def __init__(self, reason: str) -> None:
-        self.reason = reason
-        super().__init__(reason)
 
 
 @dataclass(frozen=True)
@@ -154,13 +148,13 @@ def _terminal_set(F: np.ndarray, rows: Sequence[np.ndarray], bounds: Sequence[fl
     for m in range(MAX_TERMINAL_ROWS + 1):
         new = [(c @ np.linalg.matrix_power(F, m), bound - s[N + m]) for c, bound, s in zip(rows, bounds, sigmas)]
         if any(rhs <= 0 for _, rhs in new):
-            raise LocalDesignError(f"terminal set: the bound tightened at step {N + m} is not positive")
+            raise DesignError(None, f"terminal set: the bound tightened at step {N + m} is not positive")
         if H and all(_max_over(np.array(H), np.array(h), r) <= rhs * (1 + 1e-9) for r, rhs in new):
             return np.array(H), np.array(h)
         for r, rhs in new:
             H.append(r)
             h.append(rhs)
-    raise LocalDesignError(f"terminal set: not finitely determined within {MAX_TERMINAL_ROWS} steps")
+    raise DesignError(None, f"terminal set: not finitely determined within {MAX_TERMINAL_ROWS} steps")
 
 
 def _max_over(H: np.ndarray, h: np.ndarray, r: np.ndarray) -> float:
@@ -171,7 +165,7 @@ def _max_over(H: np.ndarray, h: np.ndarray, r: np.ndarray) -> float:
     if res.status == 3:
         return np.inf
     if res.status != 0:
-        raise LocalDesignError(f"terminal set: redundancy LP failed ({res.message})")
+        raise DesignError(None, f"terminal set: redundancy LP failed ({res.message})")
     return float(-res.fun)
 
 
@@ -182,7 +176,7 @@ def local_check(A: np.ndarray, b: np.ndarray, G: np.ndarray, K: np.ndarray, *, Q
 
     Raises
     ------
-    LocalDesignError
+    DesignError
         Naming the condition that fails (F not Schur, a gain above ``rho``, the terminal set).
     """
     start = time.perf_counter()
@@ -190,16 +184,16 @@ def local_check(A: np.ndarray, b: np.ndarray, G: np.ndarray, K: np.ndarray, *, Q
     F = A + b.reshape(-1, 1) @ K
     radius = float(np.abs(np.linalg.eigvals(F)).max())
     if radius >= 1.0:
-        raise LocalDesignError(f"A + bK is not Schur (spectral radius {radius:.4g})")
+        raise DesignError(None, f"A + bK is not Schur (spectral radius {radius:.4g})")
     cx = np.zeros(A.shape[0])
     cx[x_index] = 1.0
     steps = N + MAX_TERMINAL_ROWS + 1
     (sx, sv), (sx_inf, sv_inf) = tightening(F, np.vstack((cx, K.ravel())), G, steps)
     gain_x, gain_v = sx_inf / x_max, sv_inf / v_max if v_max > 0 else np.inf
     if gain_x > rho:
-        raise LocalDesignError(f"state tightening sigma_x(inf) = {gain_x:.3f} x_max > {rho} x_max")
+        raise DesignError(None, f"state tightening sigma_x(inf) = {gain_x:.3f} x_max > {rho} x_max")
     if gain_v > rho:
-        raise LocalDesignError(f"input tightening sigma_v(inf) = {gain_v:.3f} v_max > {rho} v_max "
+        raise DesignError(None, f"input tightening sigma_v(inf) = {gain_v:.3f} v_max > {rho} v_max "
                                f"(v_max = {v_max:.4g})")
     Hf, hf = _terminal_set(F, (cx, K.ravel()), (x_max, v_max), (sx, sv), N)
     m = Hf.shape[0] // 2
@@ -221,7 +215,7 @@ def design_local(A: np.ndarray, b: np.ndarray, G: np.ndarray, *, Q: np.ndarray, 
 
     Raises
     ------
-    LocalDesignError
+    DesignError
         When no scale passes (the reason of each failure is listed): the subsystem cannot be
         certified with these neighbours' bounds.
     """
@@ -234,11 +228,11 @@ def design_local(A: np.ndarray, b: np.ndarray, G: np.ndarray, *, Q: np.ndarray, 
             K = _lqr(A, b, Qs, R)
             d = local_check(A, b, G, K, Q=Q, R=R, x_index=x_index, x_max=x_max, v_max=v_max, N=N, rho=rho,
                             weight_scale=scale)
-        except (LocalDesignError, np.linalg.LinAlgError, ValueError) as exc:
+        except (DesignError, np.linalg.LinAlgError, ValueError) as exc:
             reasons.append(f"scale {scale:g}: {exc}")
             continue
         if best is None or max(d.gain_x, d.gain_v) < max(best.gain_x, best.gain_v):
             best = d
     if best is None:
-        raise LocalDesignError("; ".join(reasons))
+        raise DesignError(None, "; ".join(reasons))
     return LocalDesign(**{**best.__dict__, "design_time": time.perf_counter() - start})

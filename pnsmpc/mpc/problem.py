@@ -38,29 +38,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pnsmpc.errors import MpcError, SolverNotSupportedError
+from pnsmpc.errors import ModelError
 from pnsmpc.settings import PD_TOL, PSD_TOL, SYMMETRY_ATOL, SYMMETRY_RTOL
 
-__all__ = ["MpcError", "MpcInputError", "MpcProblem", "MpcProblemError", "SolverNotSupportedError", "mpc_problem",
-           "TERMINALS"]
+__all__ = ["MpcProblem", "mpc_problem", "TERMINALS"]
 
 TERMINALS = ("zero", "ellipsoid")
 
 
-class MpcProblemError(MpcError, ValueError):
-    """An inconsistent MPC problem definition (shapes, signs, values)."""
 
 
-class MpcInputError(MpcError, ValueError):
-    """A controller step called with x, load or w of the wrong shape or not finite."""
 
 
 def _matrix(name: str, value, shape: tuple[int, int]) -> np.ndarray:
     arr = np.array(value, dtype=float)
     if arr.ndim != 2 or arr.shape != shape:
-        raise MpcProblemError(f"{name} has shape {arr.shape} but should be {shape}")
+        raise ModelError(f"{name} has shape {arr.shape} but should be {shape}")
     if not np.all(np.isfinite(arr)):
-        raise MpcProblemError(f"{name} contains non-finite entries")
+        raise ModelError(f"{name} contains non-finite entries")
     return arr
 
 
@@ -69,9 +64,9 @@ def _vector(name: str, value, size: int) -> np.ndarray:
     if arr.ndim == 0:
         arr = np.full(size, float(arr))
     if arr.shape != (size,):
-        raise MpcProblemError(f"{name} has shape {arr.shape} but should be ({size},)")
+        raise ModelError(f"{name} has shape {arr.shape} but should be ({size},)")
     if np.any(np.isnan(arr)):
-        raise MpcProblemError(f"{name} contains NaN")
+        raise ModelError(f"{name} contains NaN")
     return arr
 
 
@@ -79,7 +74,7 @@ def _check_psd(name: str, mat: np.ndarray, strict: bool) -> None:
     """Symmetry and (semi)definiteness; a diagonal matrix needs no eigendecomposition."""
     scale = max(1.0, np.abs(mat).max()) if mat.size else 1.0
     if not np.allclose(mat, mat.T, rtol=SYMMETRY_RTOL, atol=SYMMETRY_ATOL * scale):
-        raise MpcProblemError(f"{name} should be symmetric")
+        raise ModelError(f"{name} should be symmetric")
     if not mat.size:
         return
     diag = np.diagonal(mat)
@@ -88,22 +83,22 @@ def _check_psd(name: str, mat: np.ndarray, strict: bool) -> None:
     else:
         eig_min = np.linalg.eigvalsh(0.5 * (mat + mat.T)).min()
     if strict and eig_min <= PD_TOL * scale:
-        raise MpcProblemError(f"{name} should be positive definite (min eigenvalue {eig_min:.3g})")
+        raise ModelError(f"{name} should be positive definite (min eigenvalue {eig_min:.3g})")
     if not strict and eig_min < -PSD_TOL * scale:
-        raise MpcProblemError(f"{name} should be positive semidefinite (min eigenvalue {eig_min:.3g})")
+        raise ModelError(f"{name} should be positive semidefinite (min eigenvalue {eig_min:.3g})")
 
 
 def _dims(A, B, L) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     A = np.array(A, dtype=float)
     if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] == 0:
-        raise MpcProblemError(f"A has shape {A.shape} but should be square (n, n) with n >= 1")
+        raise ModelError(f"A has shape {A.shape} but should be square (n, n) with n >= 1")
     n = A.shape[0]
     B = np.array(B, dtype=float)
     if B.ndim != 2 or B.shape[0] != n or B.shape[1] == 0:
-        raise MpcProblemError(f"B has shape {B.shape} but should be ({n}, m) with m >= 1")
+        raise ModelError(f"B has shape {B.shape} but should be ({n}, m) with m >= 1")
     Lm = np.array(L, dtype=float)
     if Lm.ndim != 2 or Lm.shape[0] != n or Lm.shape[1] == 0:
-        raise MpcProblemError(f"L has shape {Lm.shape} but should be ({n}, p) with p >= 1")
+        raise ModelError(f"L has shape {Lm.shape} but should be ({n}, p) with p >= 1")
     return _matrix("A", A, (n, n)), _matrix("B", B, B.shape), _matrix("L", Lm, Lm.shape)
 
 
@@ -159,7 +154,7 @@ class MpcProblem:
         self.Q = 0.5 * (self.Q + self.Q.T)
         self.R = 0.5 * (self.R + self.R.T)
         if isinstance(self.N, bool) or int(self.N) != self.N or int(self.N) < 1:
-            raise MpcProblemError(f"N is {self.N!r} but should be an integer >= 1")
+            raise ModelError(f"N is {self.N!r} but should be an integer >= 1")
         self.N = int(self.N)
         self._check_bounds(n, m)
         self.Ex = _matrix("Ex", self.Ex, (n, p))
@@ -167,7 +162,7 @@ class MpcProblem:
         self._check_terminal(n)
         W = np.zeros((n, 0)) if self.W is None else np.array(self.W, dtype=float)
         if W.ndim != 2 or W.shape[0] != n:
-            raise MpcProblemError(f"W has shape {W.shape} but should be ({n}, q)")
+            raise ModelError(f"W has shape {W.shape} but should be ({n}, q)")
         self.W = _matrix("W", W, W.shape)
 
     def _check_bounds(self, n: int, m: int) -> None:
@@ -176,25 +171,25 @@ class MpcProblem:
         self.u_lower = _vector("u_lower", self.u_lower, m)
         self.u_upper = _vector("u_upper", self.u_upper, m)
         if np.any(self.x_lower > self.x_upper):
-            raise MpcProblemError("x_lower should be <= x_upper elementwise")
+            raise ModelError("x_lower should be <= x_upper elementwise")
         if np.any(self.u_lower > self.u_upper):
-            raise MpcProblemError("u_lower should be <= u_upper elementwise")
+            raise ModelError("u_lower should be <= u_upper elementwise")
 
     def _check_terminal(self, n: int) -> None:
         if self.terminal not in TERMINALS:
-            raise MpcProblemError(f"terminal is {self.terminal!r} but should be one of {TERMINALS}")
+            raise ModelError(f"terminal is {self.terminal!r} but should be one of {TERMINALS}")
         if self.S is None:
             if self.terminal == "ellipsoid":
-                raise MpcProblemError("terminal 'ellipsoid' needs S")
+                raise ModelError("terminal 'ellipsoid' needs S")
             self.S = np.zeros((n, n))
         self.S = _matrix("S", self.S, (n, n))
         _check_psd("S", self.S, strict=self.terminal == "ellipsoid")
         self.S = 0.5 * (self.S + self.S.T)
         if self.terminal == "zero" and np.any(self.S != 0.0):
-            raise MpcProblemError("terminal 'zero' needs S = 0 (x(N) = xO makes S irrelevant)")
+            raise ModelError("terminal 'zero' needs S = 0 (x(N) = xO makes S irrelevant)")
         self.level = float(self.level)
         if not np.isfinite(self.level) or self.level <= 0.0:
-            raise MpcProblemError(f"level is {self.level!r} but should be finite and > 0")
+            raise ModelError(f"level is {self.level!r} but should be finite and > 0")
 
     @property
     def n(self) -> int:
@@ -233,25 +228,25 @@ class MpcProblem:
 
         Raises
         ------
-        MpcInputError
+        ModelError
             On a wrong shape or a non-finite entry (before any work).
         """
         n, p, N, q = self.n, self.p, self.N, self.q
         if np.shape(x) != (n,):
-            raise MpcInputError(f"x has shape {np.shape(x)} but should be ({n},)")
+            raise ModelError(f"x has shape {np.shape(x)} but should be ({n},)")
         if np.shape(load) != (p,):
-            raise MpcInputError(f"load has shape {np.shape(load)} but should be ({p},)")
+            raise ModelError(f"load has shape {np.shape(load)} but should be ({p},)")
         if w is None and q:
-            raise MpcInputError(f"w is missing but should have shape ({N}, {q})")
+            raise ModelError(f"w is missing but should have shape ({N}, {q})")
         if w is not None and np.shape(w) != (N, q) and not (q == 0 and np.size(w) == 0):
-            raise MpcInputError(f"w has shape {np.shape(w)} but should be ({N}, {q})")
+            raise ModelError(f"w has shape {np.shape(w)} but should be ({N}, {q})")
         theta = np.empty(n + p + N * q)
         theta[:n] = x
         theta[n:n + p] = load
         if q:
             theta[n + p:] = np.ravel(w)
         if not math.isfinite(theta.sum()):
-            raise MpcInputError("x, load and w should be finite")
+            raise ModelError("x, load and w should be finite")
         return theta
 
     def predict(self, x0: np.ndarray, load: np.ndarray, u_plan: np.ndarray,
@@ -285,14 +280,14 @@ class MpcProblem:
         M = B.shape[1] if B.ndim == 2 else 0
         n = 4 * M
         if B.ndim != 2 or B.shape[0] != n or M == 0:
-            raise MpcProblemError(f"B has shape {B.shape} but should be (4*M, M) with M >= 1")
+            raise ModelError(f"B has shape {B.shape} but should be (4*M, M) with M >= 1")
         q_diag = np.asarray(q_diag, dtype=float)
         if q_diag.shape != (4,):
-            raise MpcProblemError(f"q_diag has shape {q_diag.shape} but should be (4,)")
+            raise ModelError(f"q_diag has shape {q_diag.shape} but should be (4,)")
         theta_max = _vector("theta_max", theta_max, M)
         u_max = _vector("u_max", u_max, M)
         if np.any(theta_max <= 0) or np.any(u_max <= 0):
-            raise MpcProblemError("theta_max and u_max should be > 0")
+            raise ModelError("theta_max and u_max should be > 0")
         Ex = np.zeros((n, M))
         for i in range(M):
             Ex[4 * i + 2, i] = 1.0

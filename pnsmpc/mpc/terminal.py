@@ -21,7 +21,7 @@ import re
 import numpy as np
 
 from lmi import LmiError, LmiInputError, TerminalDesign, design_terminal
-from pnsmpc.errors import ControllerConfigError, TerminalDesignError
+from pnsmpc.errors import ControllerConfigError, DesignError
 from pnsmpc.network.layout import STATES_PER_AREA
 from pnsmpc.network.network import Network
 
@@ -116,7 +116,7 @@ def terminal_design(network: Network, model, mpc: str) -> TerminalDesign | None:
     ------
     ControllerConfigError
         For an unknown ``mpc``.
-    TerminalDesignError
+    DesignError
         When an area's largest load leaves no room under its ``u_max`` (field
         ``area[i].u_max``), or the LMI design fails (no certified design exists or none
         could be certified; its message with the rows named as the areas' fields).
@@ -131,7 +131,7 @@ def terminal_design(network: Network, model, mpc: str) -> TerminalDesign | None:
         return design_terminal_ingredients(model.A, model.B, network.Q_matrix(), network.R_matrix(),
                                            network.theta_max, network.u_max, mpc, input_margin=margin)
     except LmiError as exc:
-        raise TerminalDesignError(None, f"terminal design {mpc!r} of network {network.name!r}: "
+        raise DesignError(None, f"terminal design {mpc!r} of network {network.name!r}: "
                                         f"{_in_network_terms(network, str(exc))} ({type(exc).__name__})") from exc
 
 
@@ -142,7 +142,7 @@ def _check_margin(network: Network, mpc: str, margin: np.ndarray) -> None:
             continue
         k, step = max(((k, s) for k, s in enumerate(network.load_steps, start=1) if s.area == area.id),
                       key=lambda t: abs(t[1].level))
-        raise TerminalDesignError(
+        raise DesignError(
             f"area[{i + 1}].u_max", f"terminal design {mpc!r}: expected room for the auxiliary law "
             f"u = u^O + K (x - x^O) in area {area.id} above its largest load |dP_L| = {abs(step.level):g} "
             f"(load_step[{k}].level), found u_max = {area.u_max:g} (use mpc='zero' for an overload run)")

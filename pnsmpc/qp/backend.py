@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from pnsmpc.errors import SolverNotSupportedError
+from pnsmpc.errors import ControllerConfigError
 from pnsmpc.io.native import native_stdout_silenced
 from pnsmpc.qp.parametric import ParametricQp
 from pnsmpc.settings import ACTIVE_MULTIPLIER_TOL, ACTIVE_SLACK_TOL, PLUGIN_OPTIONS, TIGHT_SLACK_TOL
@@ -31,12 +31,12 @@ REFUSED = {"highs": "CasADi's HiGHS plugin has returned wrong solutions on MPC Q
 
 
 def check_solver_name(name: str) -> str:
-    """The plugin name in lower case; :class:`SolverNotSupportedError` if refused or unknown."""
+    """The plugin name in lower case; :class:`ControllerConfigError` if refused or unknown."""
     key = str(name).lower()
     if key in REFUSED:
-        raise SolverNotSupportedError(f"solver {name!r} is refused: {REFUSED[key]}")
+        raise ControllerConfigError(f"solver {name!r} is refused: {REFUSED[key]}")
     if key not in SOLVER_OPTIONS:
-        raise SolverNotSupportedError(
+        raise ControllerConfigError(
             f"solver {name!r} is not supported; choose one of {sorted(SOLVER_OPTIONS)}")
     return key
 

@@ -26,23 +26,21 @@ from functools import cached_property
 import numpy as np
 import scipy.linalg as sla
 
-from pnsmpc.errors import PnsmpcError
+from pnsmpc.errors import ModelError
 from pnsmpc.settings import ROWS_DENSE_BYTES
 
-__all__ = ["OneSidedRows", "ParametricQp", "QpDataError"]
+__all__ = ["OneSidedRows", "ParametricQp"]
 
 
-class QpDataError(PnsmpcError, ValueError):
-    """Inconsistent data of a :class:`ParametricQp` (shapes, non-finite entries)."""
 
 
 def _array(name: str, value, shape: tuple[int, ...], *, finite: bool = True) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.shape != shape:
-        raise QpDataError(f"{name} has shape {arr.shape} but should be {shape}")
+        raise ModelError(f"{name} has shape {arr.shape} but should be {shape}")
     bad = ~np.isfinite(arr) if finite else np.isnan(arr)
     if np.any(bad):
-        raise QpDataError(f"{name} contains {'non-finite entries' if finite else 'NaN'}")
+        raise ModelError(f"{name} contains {'non-finite entries' if finite else 'NaN'}")
     return arr
 
 
@@ -209,11 +207,11 @@ class ParametricQp:
     def __post_init__(self) -> None:
         H = np.asarray(self.H, dtype=float)
         if H.ndim != 2 or H.shape[0] != H.shape[1]:
-            raise QpDataError(f"H has shape {H.shape} but should be square (nz, nz)")
+            raise ModelError(f"H has shape {H.shape} but should be square (nz, nz)")
         nz = H.shape[0]
         F = np.asarray(self.F, dtype=float)
         if F.ndim != 2 or F.shape[0] != nz:
-            raise QpDataError(f"F has shape {F.shape} but should be ({nz}, nth)")
+            raise ModelError(f"F has shape {F.shape} but should be ({nz}, nth)")
         nth = F.shape[1]
         self.H, self.F = _array("H", H, (nz, nz)), _array("F", F, (nz, nth))
         self.f = np.zeros(nz) if self.f is None else _array("f", self.f, (nz,))
@@ -221,7 +219,7 @@ class ParametricQp:
         self.ubz = np.full(nz, np.inf) if self.ubz is None else _array("ubz", self.ubz, (nz,), finite=False)
         A = np.zeros((0, nz)) if self.A is None else np.asarray(self.A, dtype=float)
         if A.ndim != 2 or A.shape[1] != nz:
-            raise QpDataError(f"A has shape {A.shape} but should be (ng, {nz})")
+            raise ModelError(f"A has shape {A.shape} but should be (ng, {nz})")
         ng = A.shape[0]
         self.A = _array("A", A, (ng, nz))
         self.lba = np.full(ng, -np.inf) if self.lba is None else _array("lba", self.lba, (ng,), finite=False)
@@ -229,14 +227,14 @@ class ParametricQp:
         self.Ath = np.zeros((ng, nth)) if self.Ath is None else _array("Ath", self.Ath, (ng, nth))
         Aeq = np.zeros((0, nz)) if self.Aeq is None else np.asarray(self.Aeq, dtype=float)
         if Aeq.ndim != 2 or Aeq.shape[1] != nz:
-            raise QpDataError(f"Aeq has shape {Aeq.shape} but should be (ne, {nz})")
+            raise ModelError(f"Aeq has shape {Aeq.shape} but should be (ne, {nz})")
         ne = Aeq.shape[0]
         self.Aeq = _array("Aeq", Aeq, (ne, nz))
         self.beq = np.zeros(ne) if self.beq is None else _array("beq", self.beq, (ne,))
         self.Eeq = np.zeros((ne, nth)) if self.Eeq is None else _array("Eeq", self.Eeq, (ne, nth))
         for name, lo, up in (("lbz/ubz", self.lbz, self.ubz), ("lba/uba", self.lba, self.uba)):
             if np.any(lo > up):
-                raise QpDataError(f"{name}: a lower side is above its upper side")
+                raise ModelError(f"{name}: a lower side is above its upper side")
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -279,16 +277,16 @@ class ParametricQp:
                             source=np.concatenate(src).astype(int), sign=np.concatenate(sign))
 
     def check_theta(self, theta) -> np.ndarray:
-        """theta as a float vector of size nth, finite (QpDataError otherwise)."""
+        """theta as a float vector of size nth, finite (ModelError otherwise)."""
         return _array("theta", theta, (self.nth,))
 
     def cholesky(self) -> tuple[np.ndarray, bool]:
-        """``scipy.linalg.cho_factor`` of H (lower); :class:`QpDataError` when H is not
+        """``scipy.linalg.cho_factor`` of H (lower); :class:`ModelError` when H is not
         positive definite."""
         try:
             return sla.cho_factor(self.H, lower=True, check_finite=False)
         except np.linalg.LinAlgError as exc:
-            raise QpDataError(f"H ({self.nz} x {self.nz}) should be positive definite: {exc}") from exc
+            raise ModelError(f"H ({self.nz} x {self.nz}) should be positive definite: {exc}") from exc
 
     def gradient(self, theta: np.ndarray) -> np.ndarray:
         """Linear term F theta + f."""
@@ -384,7 +382,7 @@ class ParametricQp:
         g0 = np.zeros(nr) if g0 is None else _array("g0", g0, (nr,))
         w = _array("weight", np.broadcast_to(np.asarray(weight, float), (nr,)), (nr,))
         if np.any(w < 0):
-            raise QpDataError("weight should be >= 0 (a convex cost term)")
+            raise ModelError("weight should be >= 0 (a convex cost term)")
         WGz = w[:, None] * Gz
         H = self.H + Gz.T @ WGz
         return ParametricQp(H=0.5 * (H + H.T), F=self.F + WGz.T @ Gth, f=self.f + WGz.T @ g0,

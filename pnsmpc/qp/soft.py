@@ -35,8 +35,9 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
+from pnsmpc.errors import ModelError
 from pnsmpc.qp.clarabel_solver import clarabel_settings, clarabel_solve
-from pnsmpc.qp.parametric import ParametricQp, QpDataError
+from pnsmpc.qp.parametric import ParametricQp
 from pnsmpc.qp.soft_daqp import DaqpSoftSolver
 from pnsmpc.qp.soft_dual import SoftDualSolver
 from pnsmpc.qp.solution import QpSolution
@@ -124,7 +125,7 @@ class SoftQp:
     def __init__(self, qp: ParametricQp, rho: float = SOFT_PENALTY, tol: float = VERIFY_TOL,
                  method: str = "auto") -> None:
         if method not in SOFT_METHODS:
-            raise QpDataError(f"method is {method!r} but should be one of {SOFT_METHODS}")
+            raise ModelError(f"method is {method!r} but should be one of {SOFT_METHODS}")
         self.qp = qp
         self.rho = float(rho)
         self.tol = float(tol)
@@ -136,7 +137,7 @@ class SoftQp:
         if method == "auto" and self._use_layer:
             try:
                 self._daqp = DaqpSoftSolver(qp, self.soft, self.rho, self.quadratic, tol=tol)
-            except QpDataError:  # H not positive definite: the verified layer alone
+            except ModelError:  # H not positive definite: the verified layer alone
                 self._daqp = None
         dual_rows = qp.rows.count + 2 * qp.ne  # the one-sided rows of SoftDualSolver
         self._use_dual = (self._use_layer and dual_rows <= SOFT_DUAL_MAX_ROWS
@@ -159,7 +160,7 @@ class SoftQp:
         if self._dual is None and self._use_dual:
             try:
                 self._dual = SoftDualSolver(self.qp, self.soft, self.rho, self.quadratic, tol=self.tol)
-            except QpDataError:  # H not positive definite
+            except ModelError:  # H not positive definite
                 self._use_dual = False
         return self._dual
 

@@ -26,7 +26,8 @@ import time
 import daqp
 import numpy as np
 
-from pnsmpc.qp.parametric import ParametricQp, QpDataError
+from pnsmpc.errors import ModelError
+from pnsmpc.qp.parametric import ParametricQp
 from pnsmpc.qp.solution import QpSolution
 from pnsmpc.settings import SOFT_DAQP_PRIMAL_TOL, VERIFY_TOL
 
@@ -45,7 +46,7 @@ class DaqpSoftSolver:
     Parameters
     ----------
     qp : ParametricQp
-        The hard QP, H positive definite (:class:`QpDataError` otherwise).
+        The hard QP, H positive definite (:class:`ModelError` otherwise).
     soft : ParametricQp
         Its soft QP ``soften(qp, rho, quadratic)`` (the answer is verified on it).
     rho, quadratic : float
@@ -57,8 +58,8 @@ class DaqpSoftSolver:
     def __init__(self, qp: ParametricQp, soft: ParametricQp, rho: float, quadratic: float,
                  tol: float = VERIFY_TOL) -> None:
         if not quadratic > 0:
-            raise QpDataError(f"quadratic is {quadratic} but should be > 0")
-        qp.cholesky()  # QpDataError unless H is positive definite (DAQP runs with eps_prox 0)
+            raise ModelError(f"quadratic is {quadratic} but should be > 0")
+        qp.cholesky()  # ModelError unless H is positive definite (DAQP runs with eps_prox 0)
         self.qp, self.soft, self.tol = qp, soft, float(tol)
         self.rho, self.c = float(rho), float(quadratic)
         nz, nrows = qp.nz, qp.ng + qp.ne
@@ -73,7 +74,7 @@ class DaqpSoftSolver:
         self._model = daqp.Model()
         flag, _ = self._model.setup(np.ascontiguousarray(qp.H), g, self._A, upper, lower, self._sense)
         if flag < 0:
-            raise QpDataError(f"DAQP refused the soft QP's data (setup exit flag {flag})")
+            raise ModelError(f"DAQP refused the soft QP's data (setup exit flag {flag})")
         self._model.settings = {"primal_tol": SOFT_DAQP_PRIMAL_TOL, "eps_prox": 0.0}
         self._model.soft_weights(rho_l=np.full(m, 1.0 / self.c), rho_u=np.full(m, 1.0 / self.c),
                                  w_l=np.full(m, self.rho), w_u=np.full(m, self.rho))

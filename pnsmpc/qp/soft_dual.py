@@ -40,7 +40,8 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.linalg import lapack
 
-from pnsmpc.qp.parametric import ParametricQp, QpDataError
+from pnsmpc.errors import ModelError
+from pnsmpc.qp.parametric import ParametricQp
 from pnsmpc.qp.solution import QpSolution
 from pnsmpc.qp.sparse_box import DEPENDENCE_TOL, FEASIBILITY_TOL, SchurWorkingSet
 from pnsmpc.settings import ACTIVE_MULTIPLIER_TOL, SOFT_DUAL_DRIFT_TOL, VERIFY_TOL
@@ -54,7 +55,7 @@ class SoftDualSolver:
     Parameters
     ----------
     qp : ParametricQp
-        The hard QP, H positive definite (:class:`QpDataError` otherwise).
+        The hard QP, H positive definite (:class:`ModelError` otherwise).
     soft : ParametricQp
         Its soft QP ``soften(qp, rho, quadratic)`` (the answer is verified on it).
     rho, quadratic : float
@@ -68,7 +69,7 @@ class SoftDualSolver:
     def __init__(self, qp: ParametricQp, soft: ParametricQp, rho: float, quadratic: float,
                  tol: float = VERIFY_TOL, max_iterations: int | None = None) -> None:
         if not quadratic > 0:
-            raise QpDataError(f"quadratic is {quadratic} but should be > 0")
+            raise ModelError(f"quadratic is {quadratic} but should be > 0")
         chol = qp.cholesky()
         self.qp, self.soft, self.tol = qp, soft, float(tol)
         self.rho, self.c = float(rho), float(quadratic)

@@ -39,11 +39,10 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.optimize import linprog
 
-from pnsmpc.errors import PnsmpcError
+from pnsmpc.errors import ModelError
 from pnsmpc.settings import VERIFY_TOL
 
-__all__ = ["BoxQpDataError", "BoxQpSolution", "KktFactorError", "SchurWorkingSet", "SparseBoxQp",
-           "box_qp_kkt_residual"]
+__all__ = ["BoxQpSolution", "SchurWorkingSet", "SparseBoxQp", "box_qp_kkt_residual"]
 
 #: relative regularization of the LDL' factorization (removed by iterative refinement):
 #: 1e-12 max|K0| leaves a first residual ~1e-4 that two refinements bring to rounding level
@@ -62,12 +61,8 @@ DEPENDENCE_TOL = 1e-8
 DIVERGENCE = 1e12
 
 
-class BoxQpDataError(PnsmpcError, ValueError):
-    """Inconsistent data of a :class:`SparseBoxQp` (shapes)."""
 
 
-class KktFactorError(PnsmpcError, ValueError):
-    """The KKT matrix is singular: C is not of full row rank or H is not positive on null(C)."""
 
 
 @dataclass
@@ -119,7 +114,7 @@ class _Kkt:
         try:
             self._ldl = qdldl.Solver(sp.csc_matrix(K + reg))
         except ValueError as exc:
-            raise KktFactorError(f"the KKT matrix ({nz + ne} x {nz + ne}) could not be factorized: {exc}") from exc
+            raise ModelError(f"the KKT matrix ({nz + ne} x {nz + ne}) could not be factorized: {exc}") from exc
         self.K = K.tocsr()
         self.n = nz + ne
         self._norm_inf = float(abs(self.K).sum(axis=1).max())
@@ -128,7 +123,7 @@ class _Kkt:
         # a singular K0 leaves a residual of the order of the right-hand side (y ~ 1/delta);
         # a regular one rounding level (5.6e-8 at 131000 unknowns, grid of 1000 areas)
         if not res <= 1e-6 * max(1.0, np.abs(probe).max()):
-            raise KktFactorError(f"the KKT matrix ({self.n} x {self.n}) is singular: a test solve left residual "
+            raise ModelError(f"the KKT matrix ({self.n} x {self.n}) is singular: a test solve left residual "
                                  f"{res:.1e} (C not of full row rank, e.g. x(N) = xO not reachable in N steps, "
                                  f"or H not positive definite on the null space of C)")
 
@@ -173,10 +168,10 @@ class SparseBoxQp:
         H, C = sp.csc_matrix(H), sp.csc_matrix(C)
         nz = H.shape[0]
         if H.shape != (nz, nz) or C.shape[1] != nz:
-            raise BoxQpDataError(f"H has shape {H.shape} and C {C.shape}: expected (nz, nz) and (ne, nz)")
+            raise ModelError(f"H has shape {H.shape} and C {C.shape}: expected (nz, nz) and (ne, nz)")
         lb, ub = np.asarray(lb, dtype=float), np.asarray(ub, dtype=float)
         if lb.shape != (nz,) or ub.shape != (nz,):
-            raise BoxQpDataError(f"lb has shape {lb.shape} and ub {ub.shape} but both should be ({nz},)")
+            raise ModelError(f"lb has shape {lb.shape} and ub {ub.shape} but both should be ({nz},)")
         self.H, self.C, self.nz, self.ne = H.tocsr(), C.tocsr(), nz, C.shape[0]
         self._CT = C.T.tocsr()
         self.lb, self.ub = lb, ub

@@ -4,8 +4,8 @@
 is a :class:`~pnsmpc.control.protocol.ControlStep` whose ``u`` has one finite entry per area
 within the input bounds (to :data:`pnsmpc.settings.INPUT_BOUND_TOL`) and whose status is
 one of :data:`~pnsmpc.control.protocol.STATUSES`. Anything else, an exception raised by the
-controller included, raises :class:`StepRejectedError` carrying a :class:`StepFailure`: the
-closed loop then ends the run there, keeps the trajectory so far and records the failure.
+controller included, gives a :class:`StepFailure` instead: the closed loop then ends the run
+there, keeps the trajectory so far and records the failure.
 """
 
 from __future__ import annotations
@@ -17,10 +17,9 @@ from typing import Any, Literal
 import numpy as np
 
 from pnsmpc.control.protocol import STATUSES, Controller, ControlStep
-from pnsmpc.errors import PnsmpcError
 from pnsmpc.settings import INPUT_BOUND_TOL
 
-__all__ = ["FAILURE_KINDS", "StepFailure", "StepRejectedError", "checked_step"]
+__all__ = ["FAILURE_KINDS", "StepFailure", "checked_step"]
 
 FailureKind = Literal["exception", "not_a_control_step", "shape", "non_finite", "input_bound",
                       "unknown_status", "plant"]
@@ -59,20 +58,9 @@ class StepFailure:
         return f"step {self.step}: {self.kind}: {self.detail}"
 
 
-class StepRejectedError(PnsmpcError):
-    """A step that the harness did not accept; ``failure`` says why."""
-
-    def __init__(self, failure: StepFailure) -> None:
-        self.failure = failure
-        super().__init__(str(failure))
-
-
-def _reject(k: int, kind: str, detail: str, tb: str = "") -> StepRejectedError:
-    return StepRejectedError(StepFailure(int(k), kind, detail, tb))
-
 
 def checked_step(controller: Controller, x: np.ndarray, load: np.ndarray, k: int, u_max: np.ndarray,
-                 area_ids: tuple[int, ...], tol: float = INPUT_BOUND_TOL) -> ControlStep:
+                 area_ids: tuple[int, ...], tol: float = INPUT_BOUND_TOL) -> ControlStep | StepFailure:
     """``controller.step(x, load)``, accepted only when it is a valid step (module docstring).
 
     Parameters
@@ -91,36 +79,33 @@ def checked_step(controller: Controller, x: np.ndarray, load: np.ndarray, k: int
 
     Returns
     -------
-    ControlStep
-
-    Raises
-    ------
-    StepRejectedError
-        Naming the step, the kind of failure and what was found.
+    ControlStep or StepFailure
+        The step when it is valid, else the failure: the step, the kind of failure and what
+        was found.
     """
     try:
         step = controller.step(x, load)
     except Exception as exc:  # the controller's own failure ends the run, recorded with its traceback
-        raise _reject(k, "exception", f"{type(exc).__name__}: {exc}", traceback.format_exc()) from exc
+        return StepFailure(k, "exception", f"{type(exc).__name__}: {exc}", traceback.format_exc())
     if not isinstance(step, ControlStep):
-        raise _reject(k, "not_a_control_step",
+        return StepFailure(k, "not_a_control_step",
                       f"step() returned a {type(step).__name__}, expected a pnsmpc.ControlStep")
     M = len(u_max)
     try:
         u = np.asarray(step.u, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise _reject(k, "shape", f"u is a {type(step.u).__name__} that is not an array of floats ({exc})") from exc
+        return StepFailure(k, "shape", f"u is a {type(step.u).__name__} that is not an array of floats ({exc})")
     if u.shape != (M,):
-        raise _reject(k, "shape", f"u has shape {u.shape} but should be ({M},)")
+        return StepFailure(k, "shape", f"u has shape {u.shape} but should be ({M},)")
     bad = np.flatnonzero(~np.isfinite(u))
     if bad.size:
         i = int(bad[0])
-        raise _reject(k, "non_finite", f"u[{i}] = {u[i]} (area {area_ids[i]}) is not finite")
+        return StepFailure(k, "non_finite", f"u[{i}] = {u[i]} (area {area_ids[i]}) is not finite")
     over = np.abs(u) - u_max - tol * np.maximum(1.0, u_max)
     if np.any(over > 0):
         i = int(np.argmax(over))
-        raise _reject(k, "input_bound", f"u[{i}] = {u[i]:.6g} is beyond u_max = {u_max[i]:.6g} of area "
+        return StepFailure(k, "input_bound", f"u[{i}] = {u[i]:.6g} is beyond u_max = {u_max[i]:.6g} of area "
                                         f"{area_ids[i]} (tolerance {tol:g} x max(1, u_max))")
     if step.status not in STATUSES:
-        raise _reject(k, "unknown_status", f"status {step.status!r}, expected one of {', '.join(STATUSES)}")
+        return StepFailure(k, "unknown_status", f"status {step.status!r}, expected one of {', '.join(STATUSES)}")
     return step

@@ -15,12 +15,12 @@ import numpy as np
 
 from pnsmpc.control.preflight import check_trajectories
 from pnsmpc.control.protocol import Controller, ControllerSpec
-from pnsmpc.errors import ControllerMismatchError, ModelError, NetworkError, PlantError
+from pnsmpc.errors import ControllerConfigError, ModelError, NetworkError, PlantError
 from pnsmpc.model.continuous import ContinuousModel, continuous_model
 from pnsmpc.model.discretize import DiscreteModel
 from pnsmpc.model.plant import PLANT_KINDS, Plant, SampledPlant, make_plant
 from pnsmpc.network.network import Network
-from pnsmpc.sim.checks import StepFailure, StepRejectedError, checked_step
+from pnsmpc.sim.checks import StepFailure, checked_step
 from pnsmpc.sim.metrics import eta_index, phi_index
 from pnsmpc.sim.results import SimulationResult, StepCommunication
 
@@ -92,7 +92,7 @@ def simulate_closed_loop(
 
     Raises
     ------
-    ControllerMismatchError
+    ControllerConfigError
         If the controller's spec differs from the network's ``[mpc]`` (horizon ``N``, ``Q``,
         ``R``) or from the ``model``/``S`` passed.
     NetworkError
@@ -122,11 +122,10 @@ def simulate_closed_loop(
     for k in range(T):
         x[k] = sim.measure()
         start = time.perf_counter()
-        try:
-            step = checked_step(controller, x[k] if measurement_noise is None else x[k] + measurement_noise[k],
+        step = checked_step(controller, x[k] if measurement_noise is None else x[k] + measurement_noise[k],
                                 loads[k], k, u_max, ids)
-        except StepRejectedError as exc:
-            failure = exc.failure
+        if isinstance(step, StepFailure):
+            failure = step
             break
         solve_time[k] = time.perf_counter() - start
         u[k] = step.u
@@ -231,6 +230,6 @@ def _from_spec(network: Network, spec: ControllerSpec, model: DiscreteModel | No
     if S is not None and (spec.S is None or not np.array_equal(_dense(S), _dense(spec.S))):
         diffs.append("S= differs from the controller's spec.S (omit S=)")
     if diffs:
-        raise ControllerMismatchError(f"controller {spec.label!r} does not match network "
+        raise ControllerConfigError(f"controller {spec.label!r} does not match network "
                                       f"{network.name!r}: " + "; ".join(diffs))
     return spec.model, spec.S

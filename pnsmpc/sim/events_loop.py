@@ -37,7 +37,7 @@ from pnsmpc.errors import ControllerConfigError, NetworkError, PnsmpcError
 from pnsmpc.model.plant import EventPlant
 from pnsmpc.network.events import Event, initial_areas, ordered_events, restrict, state_indices
 from pnsmpc.network.network import Network
-from pnsmpc.sim.checks import StepFailure, StepRejectedError, checked_step
+from pnsmpc.sim.checks import StepFailure, checked_step
 from pnsmpc.sim.metrics import eta_index_present, phi_index_present
 from pnsmpc.sim.results import SimulationResult, StepCommunication
 
@@ -176,10 +176,9 @@ def simulate_with_events(
             break
         rows = state_indices(network, ids)
         start = time.perf_counter()
-        try:
-            step = checked_step(controller, x[k, rows], loads[k, cols], k, network.u_max[cols], ids)
-        except StepRejectedError as exc:
-            failure = exc.failure
+        step = checked_step(controller, x[k, rows], loads[k, cols], k, network.u_max[cols], ids)
+        if isinstance(step, StepFailure):
+            failure = step
             break
         solve_time[k] = time.perf_counter() - start
         u[k, cols] = step.u

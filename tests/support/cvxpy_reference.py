@@ -13,7 +13,8 @@ import warnings
 import cvxpy as cp
 import numpy as np
 
-from pnsmpc.mpc.problem import MpcProblem, MpcProblemError
+from pnsmpc.errors import ModelError
+from pnsmpc.mpc.problem import MpcProblem
 
 HIGH_ACCURACY = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12,
                  "tol_ktratio": 1e-10, "max_iter": 400}
@@ -30,7 +31,7 @@ class ClarabelMpc:
     def __init__(self, problem: MpcProblem, solver_options: dict | None = None) -> None:
         pb = problem
         if pb.q:
-            raise MpcProblemError(f"ClarabelMpc does not take an exogenous input; W has shape {pb.W.shape} "
+            raise ModelError(f"ClarabelMpc does not take an exogenous input; W has shape {pb.W.shape} "
                                   f"but should be ({pb.n}, 0)")
         self.problem = pb
         n, m, p, N = pb.n, pb.m, pb.p, pb.N
