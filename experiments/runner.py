@@ -28,6 +28,7 @@ from experiments.progress import elapsed
 from experiments.ranking import ranking_fields, ranking_step_times
 from lmi import TerminalDesign
 from pnsmpc import Network, SimulationResult, make_controller, simulate_closed_loop
+from pnsmpc.control.protocol import SUCCESSFUL
 from pnsmpc.factory import event_options
 from pnsmpc.network.events import network_at
 
@@ -130,12 +131,12 @@ def _classify(result: SimulationResult, design: Any) -> tuple[str, str | None]:
     if result.failure is not None:
         return "failed", f"the run stopped at {result.failure}"
     steps = len(result.status)
-    bad = steps - sum(s == "optimal" for s in result.status)
+    bad = steps - sum(s in SUCCESSFUL for s in result.status)
     if not (math.isfinite(result.eta) and math.isfinite(result.phi)):
         return "failed", "the closed loop produced non-finite eta or Phi"
     reasons = []
     if bad:
-        others = Counter(s for s in result.status if s != "optimal")
+        others = Counter(s for s in result.status if s not in SUCCESSFUL)
         detail = ", ".join(f"{k}: {v}" for k, v in sorted(others.items()))
         reasons.append(f"{bad} of {steps} steps not solved to optimality ({detail})")
     if design is not None and not design.certificate.passed:

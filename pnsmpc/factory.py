@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from pnsmpc.control.agc import AgcController, AgcOptions
 from pnsmpc.control.preflight import check_network, trace_nonfinite
 from pnsmpc.control.protocol import Controller, ControllerSpec
 from pnsmpc.distributed.admm import AdmmMpc, AdmmOptions
@@ -56,9 +57,11 @@ _DISTRIBUTED = {  # kind: (class, options dataclass, supported terminal designs)
     "jacobi": (JacobiMpc, JacobiOptions, ("zero", "diag")),
     "admm": (AdmmMpc, AdmmOptions, ("zero", "diag")),
     "pnp-dempc": (PnpDempc, PnpOptions, ("diag",)),  # always its own local terminal ingredients
+    "agc": (AgcController, AgcOptions, ("zero",)),  # no terminal ingredients: a feedback law
 }
 DISTRIBUTED_KINDS = tuple(_DISTRIBUTED)
-"""The local controllers of :mod:`pnsmpc.distributed`, by the name ``make_controller`` takes."""
+"""The local controllers by the name ``make_controller`` takes: those of :mod:`pnsmpc.distributed`
+and the conventional AGC baseline (:mod:`pnsmpc.control.agc`)."""
 
 
 def _check_kind(kind: str) -> None:
@@ -215,10 +218,12 @@ def _distributed(kind: str, network: Network, model: DiscreteModel, mpc: str, op
     cls, _, supported = _DISTRIBUTED[kind]
     if mpc not in supported:
         raise ControllerConfigError(f"mpc: controller {kind!r} supports {', '.join(supported)}, found {mpc!r}")
-    if model.scheme != "Dss":
+    if model.scheme != "Dss" and kind != "agc":
         raise ControllerConfigError(f"discretization: controller {kind!r} needs the Dss partition, "
                                     f"found {model.scheme!r}")
     opts = _distributed_options(kind, options)
+    if kind == "agc":  # a feedback law on the measured area control error: no model, no design
+        return cls(network, model, opts)
     if kind == "pnp-dempc":  # its own local design, spec and guarantee (pnsmpc.distributed.pnp_dempc)
         return cls(network, model, opts)
     start = time.perf_counter()

@@ -14,16 +14,20 @@ from typing import Literal, Protocol, get_args
 
 import numpy as np
 
-StepStatus = Literal["optimal", "infeasible_load", "infeasible", "solver_failed", "fallback_shifted",
-                     "fallback_clipped"]
+StepStatus = Literal["optimal", "feedback", "infeasible_load", "infeasible", "solver_failed",
+                     "fallback_shifted", "fallback_clipped"]
 """What a step achieved. ``"optimal"``: the controller's problem was solved and the answer
-KKT-verified to the verification tolerance; ``"infeasible_load"``: a load whose equilibrium
+KKT-verified to the verification tolerance; ``"feedback"``: a feedback law was evaluated
+(no optimization problem, nothing to verify); ``"infeasible_load"``: a load whose equilibrium
 input lies beyond an input bound; ``"infeasible"``: no feasible point (certified);
 ``"solver_failed"``: no verified answer; ``"fallback_shifted"`` / ``"fallback_clipped"``: the
 previous plan shifted / the equilibrium input clipped was applied."""
 
 STATUSES: tuple[str, ...] = get_args(StepStatus)
 """The step statuses, in order of :data:`StepStatus`."""
+
+SUCCESSFUL: frozenset[str] = frozenset({"optimal", "feedback"})
+"""The statuses of a step that did what its controller promises."""
 
 
 @dataclass
@@ -130,5 +134,8 @@ class ControllerSpec:
 
     @property
     def label(self) -> str:
-        """``"MPCzero"`` for the centralized controller, ``"<kind> MPCzero"`` otherwise."""
+        """``"MPCzero"`` for the centralized controller, ``"agc"`` for the AGC baseline,
+        ``"<kind> MPCzero"`` otherwise."""
+        if self.kind == "agc":
+            return "agc"
         return f"MPC{self.mpc}" if self.kind == "centralized" else f"{self.kind} MPC{self.mpc}"
