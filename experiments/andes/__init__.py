@@ -1,0 +1,2 @@
+"""ANDES, the open power-system dynamics simulator, behind the benchmark's controllers.
+"""

@@ -1,0 +1,113 @@
+"""Fidelity of a reduction: its linear model against ANDES after a small load step, primary control only.
+
+A load step ``dP`` in one area is held from t = 0 with ``u = 0``. ANDES
+(:class:`~experiments.andes.plant.AndesPlant`, advanced every ``dt``) and the reduced
+network's exact zero-order-hold model (:func:`pnsmpc.discretize`, scheme ``"D"``, the same
+``dt``) give each area's frequency deviation at ``dt, 2 dt, ..., tf``; ANDES's is the
+area's centre-of-inertia speed. The fidelity of area i is
+
+    rms_i = sqrt(mean_k (f_lin,i(k) - f_andes,i(k))^2) / max_k |f_andes,i(k)|,
+
+the RMS error relative to ANDES's peak deviation; ``worst`` is the largest over the areas.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from experiments.andes.plant import AndesPlant
+from experiments.andes.reduce import Reduction
+from pnsmpc.errors import ModelError
+from pnsmpc.model.continuous import continuous_model
+from pnsmpc.model.discretize import discretize
+
+__all__ = ["DEFAULT_DT", "DEFAULT_STEP_SHARE", "DEFAULT_TF", "Fidelity", "fidelity", "load_step"]
+
+DEFAULT_TF = 30.0
+DEFAULT_DT = 0.125
+DEFAULT_STEP_SHARE = 0.01
+
+
+@dataclass(frozen=True, eq=False)
+class Fidelity:
+    """Frequency deviations of ANDES and of the reduced model after one load step.
+
+    Attributes
+    ----------
+    area : int
+        Id of the stepped area.
+    step : float
+        The load step [p.u., system base].
+    time : ndarray, shape (n,)
+        Sample times [s].
+    andes, linear : ndarray, shape (n, M)
+        Frequency deviation of each area [Hz].
+    rms : ndarray, shape (M,)
+        RMS error relative to ANDES's peak deviation, per area (module docstring).
+    """
+
+    area: int
+    step: float
+    time: np.ndarray
+    andes: np.ndarray
+    linear: np.ndarray
+    rms: np.ndarray
+
+    @property
+    def worst(self) -> float:
+        """The largest relative RMS error over the areas."""
+        return float(np.max(self.rms))
+
+
+def load_step(reduction: Reduction, area: int, share: float = DEFAULT_STEP_SHARE) -> float:
+    """``share`` of the area's load at the power flow [p.u.]."""
+    return share * reduction.areas[reduction.network.area_index(area)].load
+
+
+def fidelity(reduction: Reduction, area: int, step: float | None = None, *, tf: float = DEFAULT_TF,
+             dt: float = DEFAULT_DT) -> Fidelity:
+    """Compare the reduced model with ANDES after a load step in one area (module docstring).
+
+    Parameters
+    ----------
+    reduction : Reduction
+    area : int
+        Id of the area whose load steps.
+    step : float, optional
+        Load step [p.u., system base]; default 1 % of the area's load (:func:`load_step`).
+    tf : float
+        Length of the comparison [s].
+    dt : float
+        Sample spacing [s] (a multiple of the ANDES step, 1/32 s).
+
+    Raises
+    ------
+    pnsmpc.errors.NetworkError
+        If no area has this id.
+    ModelError
+        If ``tf`` is not a positive multiple of ``dt``.
+    pnsmpc.errors.PlantError
+        If ANDES stops.
+    """
+    net = reduction.network
+    k = net.area_index(area)
+    n = tf / dt if dt > 0 else 0.0
+    if n < 1 or abs(n - round(n)) > 1e-9:
+        raise ModelError(f"fidelity: expected tf a positive multiple of dt = {dt:g} s, found tf = {tf:g}")
+    load = np.zeros(net.n_areas)
+    load[k] = load_step(reduction, area) if step is None else step
+    plant = AndesPlant(reduction, Ts=dt, tf_max=tf)
+    model = discretize(continuous_model(net), "D", dt)
+    u, x = np.zeros(net.n_areas), np.zeros(net.n_states)
+    andes, linear = [], []
+    for _ in range(int(round(n))):
+        plant.advance(u, load)
+        x = model.step(x, u, load)
+        andes.append(plant.measure()[1::4])
+        linear.append(x[1::4])
+    andes, linear = np.array(andes) * reduction.frequency, np.array(linear) * reduction.frequency
+    rms = np.sqrt(np.mean((linear - andes) ** 2, axis=0)) / np.max(np.abs(andes), axis=0)
+    return Fidelity(area=area, step=float(load[k]), time=dt * np.arange(1, len(andes) + 1), andes=andes,
+                    linear=linear, rms=rms)
