@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -118,7 +119,8 @@ def load_case(case: str | Path, addfile: str | Path | None = None, *, constant_p
     path = resolve_case(case)
     if addfile is not None and not Path(addfile).is_file():
         raise AndesCaseError(str(addfile), "expected the dynamic data file (--addfile), found no such file")
-    with andes_messages() as messages:
+    with andes_messages() as messages, warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # ANDES's readers call deprecated pandas API
         try:
             ss = andes.load(str(path), addfile=None if addfile is None else str(addfile), setup=False,
                             no_output=True, default_config=True)
@@ -149,7 +151,8 @@ def check_devices(ss, case: str) -> None:
         Naming the model and the idx of its first device.
     """
     allowed = set(MACHINE_MODELS) | set(GOVERNOR_MODELS) | set(_NETWORK_MODELS)
-    for name, model in ss.models.items():
+    first = ("SynGen", "TurbineGov")  # name an unknown machine or governor before anything else
+    for name, model in sorted(ss.models.items(), key=lambda item: item[1].group not in first):
         if model.n and name not in allowed and model.group not in _PASSIVE_GROUPS:
             raise UnsupportedDeviceError(
                 case, name, model.idx.v[0],

@@ -58,7 +58,8 @@ from kvxopt import matrix
 from experiments.andes.case import GOVERNOR_MODELS, MACHINE_MODELS, load_case, resolve_case
 from experiments.andes.errors import AndesCaseError
 from experiments.andes.governor import CascadeFit, fit_cascade, ieeeg1_response, tgov1_response
-from experiments.andes.synchronizing import area_coupling, internal_voltages, kron_reduce, synchronizing_coefficients
+from experiments.andes.synchronizing import (area_coupling, internal_voltages, kron_reduce, synchronizing_coefficients,
+                                             unlinked_share)
 from pnsmpc.errors import NetworkError
 from pnsmpc.network.network import Area, Network, TieLine
 
@@ -313,7 +314,7 @@ def reduce_case(case: str | Path, addfile: str | Path | None = None, *, Ts: floa
                      addfile=None if addfile is None else str(addfile), base_mva=float(ss.config.mva),
                      frequency=frequency, areas=members, boundary=boundary, bus_idx=tuple(ss.Bus.idx.v),
                      bus_voltage=v_bus, machine_idx=tuple((m.model, m.idx) for m in machines), synchronizing=k,
-                     area_synchronizing=s, dropped_coupling_share=_dropped_share(s, area_ids, linked))
+                     area_synchronizing=s, dropped_coupling_share=unlinked_share(s, area_ids, linked))
 
 
 def _bus_areas(ss, label: str) -> dict:
@@ -452,13 +453,6 @@ def _tie(s: np.ndarray, area_ids: tuple, pair: tuple, omega0: float, label: str)
     if mean <= 0:
         raise AndesCaseError(label, f"areas {pair}: expected a positive synchronizing coefficient, found {mean:g}")
     return TieLine(between=pair, P=float(omega0 * mean))
-
-
-def _dropped_share(s: np.ndarray, area_ids: tuple, linked: list) -> float:
-    pair_sum = np.abs(s + s.T)
-    total = pair_sum[np.triu_indices(len(area_ids), 1)].sum()
-    kept = sum(pair_sum[area_ids.index(a), area_ids.index(b)] for a, b in linked)
-    return float((total - kept) / total) if total > 0 else 0.0
 
 
 def _network(name: str, areas, ties, Ts: float, Tsim: int, label: str) -> Network:

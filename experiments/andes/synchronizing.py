@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["area_coupling", "internal_voltages", "kron_reduce", "synchronizing_coefficients"]
+__all__ = ["area_coupling", "internal_voltages", "kron_reduce", "synchronizing_coefficients", "unlinked_share"]
 
 
 def internal_voltages(v_terminal: np.ndarray, s_generated: np.ndarray, z_internal: np.ndarray) -> np.ndarray:
@@ -104,3 +104,26 @@ def area_coupling(k: np.ndarray, machine_area: np.ndarray, area_ids: tuple[int, 
     s = member @ k @ member.T
     np.fill_diagonal(s, 0.0)
     return s
+
+
+def unlinked_share(s: np.ndarray, area_ids: tuple[int, ...], linked) -> float:
+    """Share of the coupling between areas that are not ``linked``: ``sum |S_ij + S_ji|`` over those pairs over all.
+
+    Parameters
+    ----------
+    s : ndarray, shape (M, M)
+        Area coefficients (:func:`area_coupling`).
+    area_ids : tuple of int
+        The areas of ``s``'s rows.
+    linked : iterable of (int, int)
+        Pairs of area ids joined by a branch.
+
+    Returns
+    -------
+    float
+        In [0, 1]; 0 when there is no coupling at all.
+    """
+    pair = np.abs(s + s.T)
+    total = pair[np.triu_indices(len(area_ids), 1)].sum()
+    kept = sum(pair[area_ids.index(a), area_ids.index(b)] for a, b in {tuple(sorted(p)) for p in linked})
+    return float((total - kept) / total) if total > 0 else 0.0
