@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import andes
 import numpy as np
@@ -95,7 +96,8 @@ def test_kundur_tie_equals_a_finite_difference_of_the_network(kundur, kundur_sys
     gen = ss.GENROU
     bus = np.array([pos[b] for b in gen.bus.v])
     y = 1 / (gen.ra.v + 1j * gen.xd1.v)
-    S = ss.StaticGen.get(src="p", idx=list(gen.gen.v), attr="v") + 1j * ss.StaticGen.get(src="q", idx=list(gen.gen.v), attr="v")
+    S = (ss.StaticGen.get(src="p", idx=list(gen.gen.v), attr="v")
+         + 1j * ss.StaticGen.get(src="q", idx=list(gen.gen.v), attr="v"))
     E = V[bus] + np.conj(S / V[bus]) / y
     area = np.array([ss.Bus.area.v[k] for k in bus])
     Yb = Y.copy()
@@ -231,7 +233,7 @@ def test_a_case_that_does_not_load_is_refused(tmp_path):
 
 
 def _kundur_json_without_areas(tmp_path):
-    data = json.loads(open(andes.get_case("kundur/kundur_full.json")).read())
+    data = json.loads(Path(andes.get_case("kundur/kundur_full.json")).read_text())
     for bus in data["Bus"]:
         del bus["area"]
     path = tmp_path / "no_areas.json"

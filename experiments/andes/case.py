@@ -30,8 +30,15 @@ import numpy as np
 
 from experiments.andes.errors import AndesCaseError, UnsupportedDeviceError
 
-__all__ = ["MACHINE_MODELS", "GOVERNOR_MODELS", "andes_messages", "check_devices", "disable_events",
-           "load_case", "resolve_case"]
+__all__ = [
+    "GOVERNOR_MODELS",
+    "MACHINE_MODELS",
+    "andes_messages",
+    "check_devices",
+    "disable_events",
+    "load_case",
+    "resolve_case",
+]
 
 MACHINE_MODELS = ("GENCLS", "GENROU")
 GOVERNOR_MODELS = ("TGOV1", "TGOV1N", "IEEEG1")

@@ -135,7 +135,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code."""
     args = build_parser().parse_args(argv)
     try:
-        from experiments.andes.errors import AndesMissingError  # noqa: F401 (no ANDES needed)
+        from experiments.andes.errors import AndesMissingError
         try:
             import experiments.andes.case  # noqa: F401 (imports ANDES)
         except ModuleNotFoundError as exc:

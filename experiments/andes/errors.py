@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pnsmpc.errors import PnsmpcError
 
-__all__ = ["AndesCaseError", "AndesMissingError", "UnsupportedDeviceError", "INSTALL_HINT"]
+__all__ = ["INSTALL_HINT", "AndesCaseError", "AndesMissingError", "UnsupportedDeviceError"]
 
 INSTALL_HINT = "pip install 'pnsmpc[andes]'"
 

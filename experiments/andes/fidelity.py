@@ -102,7 +102,7 @@ def fidelity(reduction: Reduction, area: int, step: float | None = None, *, tf: 
     model = discretize(continuous_model(net), "D", dt)
     u, x = np.zeros(net.n_areas), np.zeros(net.n_states)
     andes, linear = [], []
-    for _ in range(int(round(n))):
+    for _ in range(round(n)):
         plant.advance(u, load)
         x = model.step(x, u, load)
         andes.append(plant.measure()[1::4])

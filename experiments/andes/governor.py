@@ -117,7 +117,7 @@ def primary_response(H: float, D: float, gains, responses, horizon: float = FIT_
     phi = sla.expm(aug * step)
     Ad, bd = phi[:n, :n], phi[:n, n]
     x = np.zeros(n)
-    out = np.empty(int(round(horizon / step)))
+    out = np.empty(round(horizon / step))
     for k in range(len(out)):
         x = Ad @ x + bd
         out[k] = x[0]

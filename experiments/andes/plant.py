@@ -113,7 +113,8 @@ class AndesPlant:
         self.tf_max = float(net.Tsim * self.Ts if tf_max is None else tf_max)
         ratio = self.Ts / step if step > 0 else 0.0
         if step <= 0 or ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
-            raise ModelError(f"AndesPlant: expected Ts a positive multiple of the step {step:g} s, found Ts = {self.Ts:g}")
+            raise ModelError(f"AndesPlant: expected Ts a positive multiple of the step {step:g} s, "
+                             f"found Ts = {self.Ts:g}")
         if self.tf_max < self.Ts:
             raise ModelError(f"AndesPlant: expected tf_max >= Ts = {self.Ts:g} s, found {self.tf_max:g}")
         self.name = f"andes:{net.name}"
@@ -125,7 +126,11 @@ class AndesPlant:
         ss.TDS.config.fixt, ss.TDS.config.tstep, ss.TDS.config.save_every = 1, step, 0
         self._ss = ss
         with andes_messages() as messages:
-            ss.TDS.init()
+            try:
+                ss.TDS.init()
+            except Exception as exc:  # an ANDES model's initialization raises what it raises
+                raise PlantError(0.0, f"ANDES could not initialize the time-domain simulation: "
+                                      f"{type(exc).__name__}: {exc}") from exc
         if not ss.TDS.initialized or not ss.TDS.test_ok:
             raise PlantError(0.0, f"ANDES could not initialize the time-domain simulation: "
                                   f"{messages[-1] if messages else 'initialization check failed'}")
@@ -135,24 +140,17 @@ class AndesPlant:
         """Addresses and maps of the measured and written quantities (after TDS init: final addresses)."""
         ss, red = self._ss, self.reduction
         M = red.network.n_areas
-        machines = [(area_k, m) for area_k, area in enumerate(red.areas) for m in area.machines]
-        self._delta = np.array([getattr(ss, m.model).delta.a[getattr(ss, m.model).idx2uid(m.idx)] for _, m in machines])
-        self._omega = np.array([getattr(ss, m.model).omega.a[getattr(ss, m.model).idx2uid(m.idx)] for _, m in machines])
-        self._tm = np.array([getattr(ss, m.model).tm.a[getattr(ss, m.model).idx2uid(m.idx)] for _, m in machines])
-        inertia = np.zeros((M, len(machines)))
-        member = np.zeros((M, len(machines)))
-        for col, (k, m) in enumerate(machines):
-            inertia[k, col], member[k, col] = m.M, 1.0
-        self._coi = inertia / inertia.sum(axis=1, keepdims=True)
-        self._machine_sum = member
+        machines = [(k, m) for k, area in enumerate(red.areas) for m in area.machines]
         governors = [(k, g) for k, area in enumerate(red.areas) for g in area.governors]
-        self._valve = np.array([getattr(getattr(ss, g.model), _VALVE[g.model]).a[getattr(ss, g.model).idx2uid(g.idx)]
-                                for _, g in governors])
-        self._governor_sum = np.zeros((M, len(governors)))
-        for col, (k, _) in enumerate(governors):
-            self._governor_sum[k, col] = 1.0
+        self._delta, self._omega, self._tm = (np.array([_address(ss, m.model, m.idx, var) for _, m in machines])
+                                              for var in ("delta", "omega", "tm"))
+        self._valve = np.array([_address(ss, g.model, g.idx, _VALVE[g.model]) for _, g in governors])
+        self._machine_sum = _membership([k for k, _ in machines], M)
+        self._governor_sum = _membership([k for k, _ in governors], M)
+        inertia = self._machine_sum * np.array([m.M for _, m in machines])
+        self._coi = inertia / inertia.sum(axis=1, keepdims=True)
         self._paux = self._input_maps(governors, M)
-        self._ppf_uid, self._ppf0, self._load_map = self._load_maps(M)
+        self._ppf_uid, self._ppf0, self._load_map, self._loadless = self._load_maps(M)
         self._lines = _BoundaryFlows(ss, red)
         x, y = ss.dae.x, ss.dae.y
         self._coi0 = self._coi @ x[self._delta]
@@ -174,16 +172,14 @@ class AndesPlant:
         return maps
 
     def _load_maps(self, M: int):
-        pq = self._ss.PQ
-        uid, p0, share = [], [], []
-        for k, area in enumerate(self.reduction.areas):
-            for idx, p in zip(area.loads, area.load_p):
-                uid.append(pq.idx2uid(idx))
-                row = np.zeros(M)
-                row[k] = p / area.load
-                share.append(row)
-        uid = np.array(uid, dtype=int)
-        return uid, pq.Ppf.v[uid].copy(), np.array(share).reshape(len(uid), M)
+        """``PQ`` uids, their ``Ppf`` at t = 0, the ``(n_loads, M)`` map from load levels to ``Ppf`` changes
+        and the mask of the areas without loads."""
+        areas = self.reduction.areas
+        uid = np.array([self._ss.PQ.idx2uid(idx) for area in areas for idx in area.loads], dtype=int)
+        share = [p / area.load if area.load else 0.0 for area in areas for p in area.load_p]
+        member = _membership([k for k, area in enumerate(areas) for _ in area.loads], M)
+        loadless = np.array([not area.load for area in areas])
+        return uid, self._ss.PQ.Ppf.v[uid].copy(), (member * np.array(share)).T, loadless
 
     def measure(self) -> np.ndarray:
         """The benchmark state ``(dtheta, domega, dPm, dPv)`` of every area, shape ``(4 M,)``."""
@@ -200,13 +196,18 @@ class AndesPlant:
         Raises
         ------
         ModelError
-            If ``u`` or ``load`` has another shape or non-finite entries.
+            If ``u`` or ``load`` has another shape or non-finite entries, or a load level is
+            asked of an area without loads.
         PlantError
             If ANDES stops before the next sample (its message), or the next sample is
             beyond ``tf_max``.
         """
         M = self.reduction.network.n_areas
         u, load = (_vector(name, value, M) for name, value in (("u", u), ("load", load)))
+        if np.any(load[self._loadless] != 0):
+            raise ModelError(f"AndesPlant.advance: expected no load level in areas without loads "
+                             f"{[a.id for a, none in zip(self.reduction.areas, self._loadless) if none]}, "
+                             f"found {load[self._loadless]}")
         t_next = self.time + self.Ts
         if t_next > self.tf_max + 1e-9:
             raise PlantError(self.time, f"expected to advance up to tf_max = {self.tf_max:g} s, "
@@ -217,7 +218,10 @@ class AndesPlant:
         tds = self._ss.TDS
         tds.config.tf = t_next
         with andes_messages() as messages:
-            ok = tds.run(no_summary=True)
+            try:
+                ok = tds.run(no_summary=True)
+            except Exception as exc:  # a failure inside ANDES's integration
+                raise PlantError(float(self._ss.dae.t), f"{type(exc).__name__}: {exc}") from exc
         if not ok or tds.busted:
             raise PlantError(float(self._ss.dae.t), tds.err_msg or (messages[-1] if messages else
                                                                     "ANDES did not reach the end of the sample"))
@@ -275,6 +279,19 @@ class _BoundaryFlows:
         """Tie flow and net export deviations from t = 0 (:class:`PlantOutputs`)."""
         dp = self.flows(y) - self._p0
         return self._tie @ dp, self._area @ dp
+
+
+def _address(ss, model: str, idx, var: str) -> int:
+    """Position of ``model.var`` of device ``idx`` in ANDES's ``dae.x`` or ``dae.y``."""
+    instance = getattr(ss, model)
+    return int(getattr(instance, var).a[instance.idx2uid(idx)])
+
+
+def _membership(areas: list[int], M: int) -> np.ndarray:
+    """``(M, n)`` matrix with a one in row ``areas[c]`` of each column c."""
+    out = np.zeros((M, len(areas)))
+    out[areas, np.arange(len(areas))] = 1.0
+    return out
 
 
 def _vector(name: str, value, M: int) -> np.ndarray:

@@ -58,13 +58,25 @@ from kvxopt import matrix
 from experiments.andes.case import GOVERNOR_MODELS, MACHINE_MODELS, load_case, resolve_case
 from experiments.andes.errors import AndesCaseError
 from experiments.andes.governor import CascadeFit, fit_cascade, ieeeg1_response, tgov1_response
-from experiments.andes.synchronizing import (area_coupling, internal_voltages, kron_reduce, synchronizing_coefficients,
-                                             unlinked_share)
+from experiments.andes.synchronizing import (
+    area_coupling,
+    internal_voltages,
+    kron_reduce,
+    synchronizing_coefficients,
+    unlinked_share,
+)
 from pnsmpc.errors import NetworkError
 from pnsmpc.network.network import Area, Network, TieLine
 
-__all__ = ["ANGLE_MAX", "BoundaryBranch", "GovernorData", "MachineData", "AreaMembers",
-           "Reduction", "reduce_case"]
+__all__ = [
+    "ANGLE_MAX",
+    "AreaMembers",
+    "BoundaryBranch",
+    "GovernorData",
+    "MachineData",
+    "Reduction",
+    "reduce_case",
+]
 
 ANGLE_MAX = math.pi / 6
 
@@ -279,6 +291,8 @@ def reduce_case(case: str | Path, addfile: str | Path | None = None, *, Ts: floa
 
     Raises
     ------
+    pnsmpc.errors.NetworkError
+        For a non-positive ``Ts`` or ``angle_max`` or a ``Tsim`` below 1 (before loading).
     AndesCaseError
         A case that does not load or solve; buses without an area or a single area; an
         area without a governor or without headroom; machines of different nominal
@@ -286,6 +300,7 @@ def reduce_case(case: str | Path, addfile: str | Path | None = None, *, Ts: floa
     UnsupportedDeviceError
         A device the reduction does not represent (:func:`experiments.andes.case.check_devices`).
     """
+    _check_settings(Ts, Tsim, angle_max)
     ss = load_case(case, addfile)
     label = str(case)
     area_of_bus = _bus_areas(ss, label)
@@ -296,20 +311,15 @@ def reduce_case(case: str | Path, addfile: str | Path | None = None, *, Ts: floa
     frequency = _frequency(ss, label)
     governors = _governors(ss, {m.idx: m for m in machines}, area_of_bus, label)
     loads = _loads(ss, v_bus, bus_pos)
-    y_bus = np.array(matrix(ss.build_ybus()))
-    np.add.at(y_bus, ([bus_pos[b] for b, _ in loads.values()],) * 2, [y for _, y in loads.values()])
-    y_red = kron_reduce(y_bus, np.array([bus_pos[m.bus] for m in machines]),
-                        1 / np.array([m.impedance for m in machines]))
-    k = synchronizing_coefficients(y_red, np.array([m.emf for m in machines]))
+    k = _synchronizing(ss, machines, loads, bus_pos)
     s = area_coupling(k, np.array([area_of_bus[m.bus] for m in machines]), area_ids)
     boundary = _boundary(ss, area_of_bus)
     members = tuple(_members(a, area_of_bus, machines, governors, loads, v_bus, bus_pos, label) for a in area_ids)
     omega0 = 2 * math.pi * frequency
-    areas = tuple(_area(m, omega0, angle_max, label) for m in members)
     linked = sorted({tuple(sorted((b.area1, b.area2))) for b in boundary})
-    ties = tuple(_tie(s, area_ids, pair, omega0, label) for pair in linked)
     path = resolve_case(case)
-    network = _network(name or path.stem, areas, ties, Ts, Tsim, label)
+    network = _network(name or path.stem, tuple(_area(m, omega0, angle_max, label) for m in members),
+                       tuple(_tie(s, area_ids, pair, omega0, label) for pair in linked), Ts, Tsim, label)
     return Reduction(network=network, case=label, path=str(path),
                      addfile=None if addfile is None else str(addfile), base_mva=float(ss.config.mva),
                      frequency=frequency, areas=members, boundary=boundary, bus_idx=tuple(ss.Bus.idx.v),
@@ -317,9 +327,26 @@ def reduce_case(case: str | Path, addfile: str | Path | None = None, *, Ts: floa
                      area_synchronizing=s, dropped_coupling_share=unlinked_share(s, area_ids, linked))
 
 
+def _check_settings(Ts: float, Tsim: int, angle_max: float) -> None:
+    for name, value in (("Ts", Ts), ("angle_max", angle_max)):
+        if not (math.isfinite(value) and value > 0):
+            raise NetworkError(name, f"expected a finite number > 0, found {value!r}")
+    if not (isinstance(Tsim, int) and Tsim >= 1):
+        raise NetworkError("Tsim", f"expected an integer >= 1, found {Tsim!r}")
+
+
+def _synchronizing(ss, machines, loads: dict, bus_pos: dict) -> np.ndarray:
+    """Machine synchronizing coefficients: loads as admittances, machines behind x'_d, Kron-reduced."""
+    y_bus = np.array(matrix(ss.build_ybus()))
+    np.add.at(y_bus, ([bus_pos[b] for b, _ in loads.values()],) * 2, [y for _, y in loads.values()])
+    y_red = kron_reduce(y_bus, np.array([bus_pos[m.bus] for m in machines]),
+                        1 / np.array([m.impedance for m in machines]))
+    return synchronizing_coefficients(y_red, np.array([m.emf for m in machines]))
+
+
 def _bus_areas(ss, label: str) -> dict:
     areas = dict(zip(ss.Bus.idx.v, ss.Bus.area.v))
-    missing = [b for b, a in areas.items() if a is None or (isinstance(a, float) and math.isnan(a))]
+    missing = [b for b, a in areas.items() if a is None or _is_nan(a)]
     if missing:
         raise AndesCaseError(label, f"expected an area (Bus.area) on every bus, found none on bus {missing[0]!r} "
                                     f"and {len(missing) - 1} more")
@@ -352,7 +379,7 @@ def _machines(ss, v_bus: np.ndarray, bus_pos: dict) -> list[MachineData]:
 
 
 def _frequency(ss, label: str) -> float:
-    values = {float(f) for name in MACHINE_MODELS for f in np.asarray(getattr(ss, name).fn.v)[_online(getattr(ss, name))]}
+    values = {float(getattr(ss, name).fn.v[i]) for name in MACHINE_MODELS for i in _online(getattr(ss, name))}
     if len(values) != 1:
         raise AndesCaseError(label, f"expected machines of one nominal frequency, found {sorted(values)} Hz")
     return values.pop()
