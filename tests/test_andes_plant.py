@@ -153,8 +153,25 @@ def test_a_simulation_that_cannot_go_on_raises_andes_message(kundur):
     assert info.value.time <= 5.0 and info.value.detail == plant._ss.TDS.err_msg
 
 
-def test_fidelity_on_kundur():
-    red = reduce_case("kundur/kundur_full.xlsx")
-    result = fidelity(red, 1, tf=30.0)
+def test_fidelity_on_kundur_is_what_the_benchmark_structure_allows(kundur):
+    """The 10 % target is not met on Kundur (README of experiments.andes): its reheat TGOV1 (a share
+    T2/T3 = 0.3 of the turbine's response is immediate) is not a cascade of two lags, whose best fit
+    leaves 14.5 % on the isolated area; the whole system's centre of inertia shows just that error, and
+    the areas' own frequencies add the undamped inter-area mode of the benchmark structure."""
+    result = fidelity(kundur, 1, tf=30.0)
+    residual = max(m.cascade.residual for m in kundur.areas)
     assert result.step == pytest.approx(0.01 * 11.59)
+    assert result.time[-1] == 30.0 and result.andes.shape == (240, 2)
+    H = np.array([a.H for a in kundur.network.areas])
+    coi = result.andes @ H / H.sum(), result.linear @ H / H.sum()
+    assert result.system_rms == pytest.approx(np.sqrt(np.mean((coi[1] - coi[0]) ** 2)) / np.max(np.abs(coi[0])))
+    assert result.system_rms == pytest.approx(residual, abs=0.02)
+    assert result.rms == pytest.approx(np.sqrt(np.mean((result.linear - result.andes) ** 2, axis=0))
+                                       / np.max(np.abs(result.andes), axis=0))
     assert result.worst < 0.20
+
+
+def test_fidelity_on_ieee39_meets_the_target_for_a_step_in_area_1():
+    red = reduce_case("ieee39/ieee39_full.xlsx")
+    result = fidelity(red, 1, tf=30.0)
+    assert result.worst <= 0.10

@@ -298,3 +298,15 @@ def test_cli_without_andes_says_how_to_install_it(tmp_path, monkeypatch, capsys)
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and INSTALL_HINT in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("argv", [["fidelity", KUNDUR, "--tf", "1", "--dt", "0.3"],
+                                  ["fidelity", KUNDUR, "--area", "7", "--tf", "1"],
+                                  ["speed", KUNDUR, "--samples", "0"],
+                                  ["reduce", KUNDUR, "--Ts", "-1", "--out", "net.toml"]])
+def test_cli_refuses_bad_settings_in_one_line(argv, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"python -m experiments.andes {argv[0]}: error: ")
+    assert list(tmp_path.iterdir()) == []

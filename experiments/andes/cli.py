@@ -102,7 +102,8 @@ def _fidelity(args) -> int:
         result = fidelity(red, area, args.step, tf=args.tf, dt=args.dt)
         per_area = ", ".join(f"area {a} {r:.4f} (peak {p:.4g} Hz)" for a, r, p in
                              zip(red.network.area_ids, result.rms, np.max(np.abs(result.andes), axis=0)))
-        print(f"  step {result.step:.4g} p.u. in area {area}: {per_area}; worst {result.worst:.4f}")
+        print(f"  step {result.step:.4g} p.u. in area {area}: {per_area}; worst {result.worst:.4f}; "
+              f"system centre of inertia {result.system_rms:.4f}")
     return 0
 
 

@@ -9,6 +9,8 @@ area's centre-of-inertia speed. The fidelity of area i is
     rms_i = sqrt(mean_k (f_lin,i(k) - f_andes,i(k))^2) / max_k |f_andes,i(k)|,
 
 the RMS error relative to ANDES's peak deviation; ``worst`` is the largest over the areas.
+The same measure of the whole system's centre of inertia (the areas' frequencies weighted
+by their ``H``), ``system_rms``, leaves the swings of the areas against each other out.
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ class Fidelity:
         Frequency deviation of each area [Hz].
     rms : ndarray, shape (M,)
         RMS error relative to ANDES's peak deviation, per area (module docstring).
+    system_rms : float
+        The same for the system's centre of inertia (``H``-weighted mean of the areas).
     """
 
     area: int
@@ -54,6 +58,7 @@ class Fidelity:
     andes: np.ndarray
     linear: np.ndarray
     rms: np.ndarray
+    system_rms: float
 
     @property
     def worst(self) -> float:
@@ -108,6 +113,12 @@ def fidelity(reduction: Reduction, area: int, step: float | None = None, *, tf: 
         andes.append(plant.measure()[1::4])
         linear.append(x[1::4])
     andes, linear = np.array(andes) * reduction.frequency, np.array(linear) * reduction.frequency
-    rms = np.sqrt(np.mean((linear - andes) ** 2, axis=0)) / np.max(np.abs(andes), axis=0)
+    H = np.array([a.H for a in net.areas]) / sum(a.H for a in net.areas)
     return Fidelity(area=area, step=float(load[k]), time=dt * np.arange(1, len(andes) + 1), andes=andes,
-                    linear=linear, rms=rms)
+                    linear=linear, rms=_relative_rms(linear, andes),
+                    system_rms=float(_relative_rms(linear @ H, andes @ H)))
+
+
+def _relative_rms(model: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """RMS of ``model - reference`` over the samples (axis 0) relative to ``max |reference|``."""
+    return np.sqrt(np.mean((model - reference) ** 2, axis=0)) / np.max(np.abs(reference), axis=0)

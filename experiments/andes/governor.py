@@ -16,10 +16,19 @@ fraction ``T2/T3`` of its response is immediate). :func:`fit_cascade` chooses ``
 ``2 H domega' = -(sum_k (1/R_k) G_k) domega - D domega - dP_L``, is reproduced best: the
 RMS difference over ``FIT_HORIZON`` relative to the peak deviation is minimized
 (Nelder-Mead on the logarithms, from the valve time constant and the first moment
-``Tg + Tt = -G'(0)``, the mean delay of the step response). This
-step-response matching is the model-order reduction of Anderson & Mirheydar's system
-frequency response model (IEEE Trans. Power Systems 5(3), 1990) with the benchmark's
-structure imposed; the residual is reported (:attr:`CascadeFit.residual`).
+``Tg + Tt = -G'(0)``, the mean delay of the step response). The target is the area's
+system frequency response in the sense of Anderson & Mirheydar (a low-order model of
+the average frequency that keeps the reheat lead-lag; IEEE Trans. Power Systems 5(3),
+1990); the benchmark's cascade has no zero, hence the fit, whose residual is reported
+(:attr:`CascadeFit.residual`). The cascade is symmetric in ``Tg``
+and ``Tt``; the fit keeps the roles of its starting point. Both are at least
+``MIN_TIME_CONSTANT``: for reheat units the fit drives one of them to that floor (the
+fastest response the cascade can give to the immediate share).
+
+Matching the first moment alone (``Tt = T3 - T2`` for TGOV1) or fixing ``Tg`` to the
+valve and fitting ``Tt`` leaves the reduced area much less damped: on Kundur the
+fidelity of :mod:`experiments.andes.fidelity` (1 % step in area 1, worst area) is 0.47 and
+0.57 against 0.19 with the fit.
 """
 
 from __future__ import annotations

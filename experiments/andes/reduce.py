@@ -16,27 +16,34 @@ units the swing equation ``2 H domega' = dPm - dPe - D domega`` is ANDES's own (
 Aggregation of an area (its machines g and governors k on the system base):
 
 * ``H = sum_g M_g / 2``, every machine (with or without a governor): the inertia of the
-  area's centre of inertia (Kundur, *Power System Stability and Control*, sec. 11.1:
-  equivalent inertia of coherent machines on a common base; Saadat, *Power System
-  Analysis*, sec. 12.2).
-* ``D = sum_g D_g + sum_k Dt_k``: the machines' damping and the TGOV1 turbine damping
-  ``Dt``. ANDES's ``PQ`` loads do not depend on frequency, so no load damping is added.
-* ``1/R = sum_k 1/R_k``: the composite droop of governors in parallel (Kundur sec. 11.1.4,
-  "composite regulating characteristic"; Saadat sec. 12.5). ``1/R_k`` is ``1/R`` of
+  area's centre of inertia, the machines swinging together (Kundur, *Power System
+  Stability and Control*, sec. 11.1, units of an area on a common base; Saadat, *Power
+  System Analysis*, ch. 12, load frequency control).
+* ``D = sum_g D_g + sum_k Dt_k``: the machines' damping (ANDES's swing equation
+  ``M omega' = tm - te - D (omega - 1)``, GENCLS/GENROU docs) and the TGOV1 turbine
+  damping ``Dt`` (``tm = LL_y - Dt (omega - 1)``). ANDES's ``PQ`` loads do not depend on
+  frequency, so no load damping is added.
+* ``1/R = sum_k 1/R_k``: the composite droop of governors in parallel (Kundur sec. 11.1,
+  the composite regulating characteristic; Saadat ch. 12). ``1/R_k`` is ``1/R`` of
   TGOV1/TGOV1N and ``K`` of IEEEG1, converted by ANDES to the system base (so the sum is
   rating-weighted: ``1/R_k = (S_k / S_b) / R_k,machine``).
 * ``Tg``, ``Tt``: fitted (:func:`experiments.andes.governor.fit_cascade`) so that the
   benchmark cascade ``1 / ((1 + s Tg)(1 + s Tt))`` with the area's ``H``, ``D``, ``R``
   reproduces the area's isolated primary frequency response computed with each
   governor's own linearized transfer function (TGOV1/TGOV1N valve lag and reheat
-  lead-lag; IEEEG1 speed lead-lag, servo and turbine stages). A first-moment match
-  (``Tt = T3 - T2`` for TGOV1) is where the fit starts: alone it leaves the reheat
-  governors' fast share out and the reduced area is far less damped than ANDES's.
+  lead-lag; IEEEG1 speed lead-lag, servo and turbine stages), from the gain-weighted
+  first moments (the area's system frequency response, after Anderson & Mirheydar,
+  IEEE Trans. Power Systems 5(3), 1990, fitted by least squares). The residual of the
+  fit is ``AreaMembers.cascade.residual`` (14.5 % on Kundur's reheat units, whose
+  immediate share a cascade of lags cannot give; 3-7 % on IEEE 39).
 * ``u_max = sum_k max(P_max,k - P0_k, 0)``: the governors' headroom, ``P_max`` being the
   valve limit (``VMAX``; IEEEG1 ``PMAX``) capped by the turbine rating ``S_k / S_b`` and
-  ``P0`` the machines' mechanical power at the power flow.
+  ``P0`` the machines' mechanical power at the power flow. A unit dispatched above its
+  rating is an equivalent of a larger plant (NPCC's external areas): its valve limit
+  alone applies. Kundur's ``VMAX = 33`` p.u. makes the rating the limit there.
 * ``theta_max = angle_max / omega_0``: a COI angle excursion of ``angle_max`` radians
-  (default pi/6, 30 degrees, a usual margin on an inter-area angle) in the theta unit.
+  (default pi/6, 30 degrees: a plausible bound on an area's angle excursion, well inside
+  the 90 degrees of a tie's steady-state limit) in the theta unit.
 * Ties: one per pair of areas joined by a branch, ``P_ij = omega_0 (S_ij + S_ji) / 2``
   with ``S`` the synchronizing coefficients between the areas' machines
   (:mod:`experiments.andes.synchronizing`: loads as admittances, machines behind
@@ -417,12 +424,19 @@ def _governor(ss, name: str, i: int, syn: tuple, p0: float) -> GovernorData:
         R = float(model.R.v[i])
         return GovernorData(model=name, idx=model.idx.v[i], machines=syn, rating=rating, gain=1 / R,
                             response=tgov1_response(T["T1"], T["T2"], T["T3"]), valve=T["T1"],
-                            Dt=float(model.Dt.v[i]), headroom=max(min(float(model.VMAX.v[i]), cap) - p0, 0.0),
+                            Dt=float(model.Dt.v[i]), headroom=_headroom(float(model.VMAX.v[i]), cap, p0),
                             paux_per_power=R if name == "TGOV1" else 1.0)
     K = np.array([getattr(model, f"K{n}").v[i] for n in range(1, 9)], float)
     return GovernorData(model=name, idx=model.idx.v[i], machines=syn, rating=rating, gain=float(model.K.v[i]),
                         response=ieeeg1_response(T, K), valve=T["T3"], Dt=0.0,
-                        headroom=max(min(float(model.PMAX.v[i]), cap) - p0, 0.0), paux_per_power=1.0)
+                        headroom=_headroom(float(model.PMAX.v[i]), cap, p0), paux_per_power=1.0)
+
+
+def _headroom(limit: float, rating: float, p0: float) -> float:
+    """``max(P_max - P0, 0)`` with ``P_max`` the valve limit capped by the rating, unless the unit already
+    runs above its rating (an equivalent machine, whose rating is not its capacity)."""
+    p_max = limit if p0 >= rating else min(limit, rating)
+    return max(p_max - p0, 0.0)
 
 
 def _loads(ss, v_bus: np.ndarray, bus_pos: dict) -> dict:
