@@ -109,7 +109,7 @@ def test_input_is_split_by_rating_and_scaled_by_each_governors_paux_convention(k
 
 def test_ieeeg1_input_is_power_and_reaches_the_linear_models_steady_state():
     red = reduce_case("kundur/kundur_ieeeg1.xlsx")
-    plant = AndesPlant(red)
+    plant = AndesPlant(red, step=1 / 16)
     u = np.array([0.0, 0.3])
     for _ in range(40):
         plant.advance(u, np.zeros(2))

@@ -3,14 +3,15 @@
 Commands::
 
     python -m experiments.andes reduce CASE [--addfile DYR] --out NET.toml
-    python -m experiments.andes fidelity CASE [--addfile DYR] [--area A] [--step PU] [--tf S] [--dt S]
-    python -m experiments.andes speed CASE [--addfile DYR] [--Ts S] [--samples N]
+    python -m experiments.andes fidelity CASE [--addfile DYR] [--area A] [--step PU] [--tf S] [--dt S] [--h S]
+    python -m experiments.andes speed CASE [--addfile DYR] [--Ts S] [--samples N] [--h S]
 
 CASE is a case file or the name of a case bundled with ANDES (``kundur/kundur_full.xlsx``).
 """
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -51,6 +52,8 @@ def build_parser() -> OneLineErrorParser:
     fidelity.add_argument("--dt", type=float, default=0.125, metavar="S", help="sample spacing [s] (default 0.125)")
     speed.add_argument("--Ts", type=float, default=1.0, help="sample time [s] (default 1)")
     speed.add_argument("--samples", type=int, default=30, metavar="N", help="samples timed (default 30)")
+    for cmd in (fidelity, speed):
+        cmd.add_argument("--h", type=float, metavar="S", help="ANDES's fixed integration step [s] (default 1/32)")
     return p
 
 
@@ -63,6 +66,11 @@ def _check_out(path: Path) -> None:
         raise UsageError(f"--out {path}: expected an existing folder {parent}, found none")
     if not os.access(parent, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
         raise UsageError(f"--out {path}: expected a writable file, found no permission")
+
+
+def _step(args, keyword: str) -> dict:
+    """``{keyword: --h}`` when ``--h`` is given (else the plant's default step applies)."""
+    return {} if args.h is None else {keyword: args.h}
 
 
 def _reduce(args) -> int:
@@ -85,13 +93,21 @@ def _reduce(args) -> int:
     return 0
 
 
+def _check_multiple(value: float, name: str, unit: float, unit_name: str) -> None:
+    n = value / unit if unit > 0 else 0.0
+    if n < 1 or abs(n - round(n)) > 1e-9:
+        raise UsageError(f"{name} {value:g}: expected a positive multiple of {unit_name} {unit:g}")
+
+
 def _fidelity(args) -> int:
     from experiments.andes.fidelity import fidelity
+    from experiments.andes.plant import DEFAULT_STEP
     from experiments.andes.reduce import reduce_case
 
-    n = args.tf / args.dt if args.dt > 0 else 0.0
-    if n < 1 or abs(n - round(n)) > 1e-9:
-        raise UsageError(f"--tf {args.tf:g}: expected a positive multiple of --dt {args.dt:g}")
+    _check_multiple(args.tf, "--tf", args.dt, "--dt")
+    _check_multiple(args.dt, "--dt", DEFAULT_STEP if args.h is None else args.h, "the ANDES step --h")
+    if args.step is not None and not math.isfinite(args.step):
+        raise UsageError(f"--step {args.step}: expected a finite load step [p.u.]")
     red = reduce_case(args.case, args.addfile)
     if args.area is not None and args.area not in red.network.area_ids:
         raise UsageError(f"--area {args.area}: expected one of {list(red.network.area_ids)}")
@@ -99,7 +115,7 @@ def _fidelity(args) -> int:
     print(f"{red.case}: frequency deviation, reduced model against ANDES (COI), u = 0, {args.tf:g} s every "
           f"{args.dt:g} s; fidelity_rms = RMS error / peak deviation")
     for area in areas:
-        result = fidelity(red, area, args.step, tf=args.tf, dt=args.dt)
+        result = fidelity(red, area, args.step, tf=args.tf, dt=args.dt, **_step(args, "plant_step"))
         per_area = ", ".join(f"area {a} {r:.4f} (peak {p:.4g} Hz)" for a, r, p in
                              zip(red.network.area_ids, result.rms, np.max(np.abs(result.andes), axis=0)))
         print(f"  step {result.step:.4g} p.u. in area {area}: {per_area}; worst {result.worst:.4f}; "
@@ -109,14 +125,15 @@ def _fidelity(args) -> int:
 
 def _speed(args) -> int:
     from experiments.andes.fidelity import load_step
-    from experiments.andes.plant import AndesPlant
+    from experiments.andes.plant import DEFAULT_STEP, AndesPlant
     from experiments.andes.reduce import reduce_case
 
     if args.samples < 1:
         raise UsageError(f"--samples {args.samples}: expected an integer >= 1")
+    _check_multiple(args.Ts, "--Ts", DEFAULT_STEP if args.h is None else args.h, "the ANDES step --h")
     red = reduce_case(args.case, args.addfile, Ts=args.Ts)
     start = time.perf_counter()
-    plant = AndesPlant(red, Ts=args.Ts, tf_max=args.samples * args.Ts)
+    plant = AndesPlant(red, Ts=args.Ts, tf_max=args.samples * args.Ts, **_step(args, "step"))
     built = time.perf_counter() - start
     M = red.network.n_areas
     load = np.zeros(M)
@@ -126,7 +143,7 @@ def _speed(args) -> int:
         plant.measure()
         plant.advance(np.zeros(M), load)
     elapsed = time.perf_counter() - start
-    print(f"{red.case}: Ts {args.Ts:g} s, {args.samples} samples in {elapsed:.3f} s: "
+    print(f"{red.case}: Ts {args.Ts:g} s, step {plant.step:g} s, {args.samples} samples in {elapsed:.3f} s: "
           f"{args.samples / elapsed:.2f} samples/s ({args.samples * args.Ts / elapsed:.1f} x real time); "
           f"plant built in {built:.3f} s")
     return 0

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from experiments.andes.plant import AndesPlant
+from experiments.andes.plant import DEFAULT_STEP, AndesPlant
 from experiments.andes.reduce import Reduction
 from pnsmpc.errors import ModelError
 from pnsmpc.model.continuous import continuous_model
@@ -72,7 +72,7 @@ def load_step(reduction: Reduction, area: int, share: float = DEFAULT_STEP_SHARE
 
 
 def fidelity(reduction: Reduction, area: int, step: float | None = None, *, tf: float = DEFAULT_TF,
-             dt: float = DEFAULT_DT) -> Fidelity:
+             dt: float = DEFAULT_DT, plant_step: float = DEFAULT_STEP) -> Fidelity:
     """Compare the reduced model with ANDES after a load step in one area (module docstring).
 
     Parameters
@@ -85,14 +85,16 @@ def fidelity(reduction: Reduction, area: int, step: float | None = None, *, tf: 
     tf : float
         Length of the comparison [s].
     dt : float
-        Sample spacing [s] (a multiple of the ANDES step, 1/32 s).
+        Sample spacing [s], a multiple of ``plant_step``.
+    plant_step : float
+        ANDES's integration step [s] (:class:`~experiments.andes.plant.AndesPlant`).
 
     Raises
     ------
     pnsmpc.errors.NetworkError
         If no area has this id.
     ModelError
-        If ``tf`` is not a positive multiple of ``dt``.
+        If ``tf`` is not a positive multiple of ``dt``, or ``dt`` of ``plant_step``.
     pnsmpc.errors.PlantError
         If ANDES stops.
     """
@@ -103,7 +105,7 @@ def fidelity(reduction: Reduction, area: int, step: float | None = None, *, tf: 
         raise ModelError(f"fidelity: expected tf a positive multiple of dt = {dt:g} s, found tf = {tf:g}")
     load = np.zeros(net.n_areas)
     load[k] = load_step(reduction, area) if step is None else step
-    plant = AndesPlant(reduction, Ts=dt, tf_max=tf)
+    plant = AndesPlant(reduction, Ts=dt, tf_max=tf, step=plant_step)
     model = discretize(continuous_model(net), "D", dt)
     u, x = np.zeros(net.n_areas), np.zeros(net.n_states)
     andes, linear = [], []

@@ -91,6 +91,8 @@ class AndesPlant:
     ----------
     name : str
         ``"andes:<network name>"``.
+    Ts, tf_max, step : float
+        As given (defaults resolved).
     time : float
         Current simulation time [s].
     bias : ndarray, shape (M,)
@@ -118,6 +120,7 @@ class AndesPlant:
         if self.tf_max < self.Ts:
             raise ModelError(f"AndesPlant: expected tf_max >= Ts = {self.Ts:g} s, found {self.tf_max:g}")
         self.name = f"andes:{net.name}"
+        self.step = float(step)
         self.reduction = reduction
         self.time = 0.0
         self.bias = np.array([1 / a.R + a.D for a in net.areas])
