@@ -96,6 +96,14 @@ def _last(messages: list[str], fallback: str) -> str:
     return messages[-1].strip().splitlines()[0] if messages else fallback
 
 
+def _andes_call(case, expected: str, call):
+    """``call()``, an exception inside ANDES re-raised as :class:`AndesCaseError` naming the case."""
+    try:
+        return call()
+    except Exception as exc:  # ANDES's readers, setup and solvers raise what their parts raise
+        raise AndesCaseError(str(case), f"expected {expected}, found {type(exc).__name__}: {exc}") from exc
+
+
 def load_case(case: str | Path, addfile: str | Path | None = None, *, constant_power: bool = False):
     """Load a case, check its devices and solve its power flow.
 
@@ -128,21 +136,18 @@ def load_case(case: str | Path, addfile: str | Path | None = None, *, constant_p
         raise AndesCaseError(str(addfile), "expected the dynamic data file (--addfile), found no such file")
     with andes_messages() as messages, warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)  # ANDES's readers call deprecated pandas API
-        try:
-            ss = andes.load(str(path), addfile=None if addfile is None else str(addfile), setup=False,
-                            no_output=True, default_config=True)
-            if ss is not None:
-                if constant_power:
-                    ss.PQ.config.p2p, ss.PQ.config.p2i, ss.PQ.config.p2z = 1.0, 0.0, 0.0
-                ss.TDS.config.no_tqdm = 1
-                set_up = ss.setup()
-        except Exception as exc:  # ANDES's readers and setup raise what their parsers raise
-            raise AndesCaseError(str(case), f"expected a readable ANDES case, found {type(exc).__name__}: "
-                                            f"{exc}") from exc
-        if ss is None or not set_up:
+        ss = _andes_call(case, "a readable ANDES case", lambda: andes.load(
+            str(path), addfile=None if addfile is None else str(addfile), setup=False, no_output=True,
+            default_config=True))
+        if ss is None:
             raise AndesCaseError(str(case), f"expected a readable ANDES case: {_last(messages, 'load failed')}")
+        if constant_power:
+            ss.PQ.config.p2p, ss.PQ.config.p2i, ss.PQ.config.p2z = 1.0, 0.0, 0.0
+        ss.TDS.config.no_tqdm = 1
+        if not _andes_call(case, "a case ANDES can set up", ss.setup):
+            raise AndesCaseError(str(case), f"expected a case ANDES can set up: {_last(messages, 'setup failed')}")
         check_devices(ss, str(case))
-        ss.PFlow.run()
+        _andes_call(case, "a power flow", ss.PFlow.run)
         if not ss.PFlow.converged:
             raise AndesCaseError(str(case), "expected a converged power flow: "
                                             f"{_last(messages, 'the power flow did not converge')}")
