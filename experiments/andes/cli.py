@@ -75,7 +75,7 @@ def _step(args, keyword: str) -> dict:
 
 def _reduce(args) -> int:
     from experiments.andes.reduce import reduce_case
-    from pnsmpc.io.netfile import write_network
+    from pnsmpc.network.netfile import write_network
 
     _check_out(args.out)
     red = reduce_case(args.case, args.addfile, Ts=args.Ts)
