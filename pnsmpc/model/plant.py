@@ -7,7 +7,13 @@ continuous-time system; the load changes at sample instants. The plants:
   match it to about 1e-14);
 * :class:`SparseExactPlant` applies the same map without dense matrices (large networks);
 * :class:`IntegratorPlant` integrates the CasADi model with ``cvodes`` (as the benchmark's
-  Simulink model does with ``ode45``), an independent check of the first.
+  Simulink model does with ``ode45``), an independent check of the first;
+* :class:`~pnsmpc.model.nonideal.NonidealPlant` is the plant with the imperfections of the
+  network's ``[plant]`` table (nonlinear ties, rate limits, deadbands), which the models leave out.
+
+:func:`make_plant` gives the network's plant by default: :class:`ExactPlant` when no
+imperfection acts (every ``[plant]`` option off, or no ``[plant]`` table), else the
+non-ideal one.
 """
 
 from __future__ import annotations
@@ -19,9 +25,10 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import expm_multiply
 
-from pnsmpc.errors import ModelError
+from pnsmpc.errors import ModelError, PlantError
 from pnsmpc.model.continuous import ContinuousModel, continuous_model
 from pnsmpc.model.discretize import discretize
+from pnsmpc.model.nonideal import NonidealPlant, nonideal_name
 
 
 @runtime_checkable
@@ -63,8 +70,8 @@ class SampledPlant:
 
     Parameters
     ----------
-    sampled : ExactPlant, IntegratorPlant or SparseExactPlant
-        The map one sample ahead (its ``name`` is the plant's).
+    sampled : ExactPlant, IntegratorPlant, SparseExactPlant or NonidealPlant
+        The map one sample ahead (its ``name`` is the plant's, its ``Ts`` the sample's length).
     x0 : ndarray, shape (n,)
         The initial state.
     """
@@ -73,14 +80,30 @@ class SampledPlant:
         self.sampled = sampled
         self.name = sampled.name
         self._x = np.array(x0, dtype=float)
+        self._time = 0.0
 
     def measure(self) -> np.ndarray:
         """The current state (a copy)."""
         return self._x.copy()
 
     def advance(self, u: np.ndarray, load: np.ndarray) -> None:
-        """One sample ahead with ``u`` and ``load`` held."""
-        self._x = self.sampled.step(self._x, u, load)
+        """One sample ahead with ``u`` and ``load`` held.
+
+        Raises
+        ------
+        PlantError
+            When the sampled map cannot advance (``time`` counted from the start of the run).
+        """
+        self._x = _step_at(self._time, self.sampled, self._x, u, load)
+        self._time += self.sampled.Ts
+
+
+def _step_at(time: float, sampled, x: np.ndarray, u: np.ndarray, load: np.ndarray) -> np.ndarray:
+    """``sampled.step(x, u, load)`` for the sample starting at ``time`` [s] (a PlantError's time shifted to it)."""
+    try:
+        return sampled.step(x, u, load)
+    except PlantError as exc:
+        raise PlantError(time + exc.time, exc.detail) from exc
 
 
 class ExactPlant:
@@ -96,6 +119,7 @@ class ExactPlant:
     name = "exact"
 
     def __init__(self, model: ContinuousModel, Ts: float = 1.0) -> None:
+        self.Ts = Ts
         self.discrete = discretize(model, "D", Ts)
 
     def step(self, x: np.ndarray, u: np.ndarray, load: np.ndarray) -> np.ndarray:
@@ -118,6 +142,7 @@ class IntegratorPlant:
     name = "cvodes"
 
     def __init__(self, model: ContinuousModel, Ts: float = 1.0, tol: float = 1e-12) -> None:
+        self.Ts = Ts
         n, m = model.n_states, model.n_areas
         x = ca.SX.sym("x", n)
         p = ca.SX.sym("p", 2 * m)
@@ -148,6 +173,7 @@ class SparseExactPlant:
     name = "exact_sparse"
 
     def __init__(self, model: ContinuousModel, Ts: float = 1.0) -> None:
+        self.Ts = Ts
         n, m = model.n_states, model.n_areas
         top = sp.hstack([model.A_sparse, model.B_sparse, model.L_sparse])
         self._aug = (sp.vstack([top, sp.csr_matrix((2 * m, n + 2 * m))]) * Ts).tocsr()
@@ -159,24 +185,67 @@ class SparseExactPlant:
 
 
 PLANT_KINDS = ("exact", "cvodes", "exact_sparse")
+"""The linear plants by name; ``None`` asks for the network's plant."""
 
 
-def make_plant(model: ContinuousModel, kind: str = "exact",
-               Ts: float = 1.0) -> ExactPlant | IntegratorPlant | SparseExactPlant:
-    """Plant by name: ``"exact"``, ``"cvodes"`` or ``"exact_sparse"``.
+def make_plant(model: ContinuousModel, kind: str | None = None,
+               Ts: float = 1.0) -> ExactPlant | IntegratorPlant | SparseExactPlant | NonidealPlant:
+    """The plant of a model: the network's (``kind=None``), or a linear plant by name.
+
+    Parameters
+    ----------
+    model : ContinuousModel
+    kind : {None, "exact", "cvodes", "exact_sparse"}
+        None: :class:`ExactPlant` when no imperfection of ``model.network.plant`` acts, else
+        :class:`~pnsmpc.model.nonideal.NonidealPlant`. A name: that linear plant, for a
+        network without imperfections.
+    Ts : float
+        Sampling time [s].
 
     Raises
     ------
     ModelError
-        (a ``PnsmpcError`` and ``ValueError``) for an unknown kind.
+        (a ``PnsmpcError`` and ``ValueError``) for an unknown kind, or a linear kind for a
+        network whose ``[plant]`` table sets an imperfection (it would not be simulated).
     """
+    check_plant_kind(model.network, kind)
+    if kind is None:
+        return ExactPlant(model, Ts) if model.network.plant.is_linear(model.network) else NonidealPlant(model, Ts)
     if kind == "exact":
         return ExactPlant(model, Ts)
     if kind == "cvodes":
         return IntegratorPlant(model, Ts)
-    if kind == "exact_sparse":
-        return SparseExactPlant(model, Ts)
-    raise ModelError(f"plant: expected one of {', '.join(PLANT_KINDS)}, found {kind!r}")
+    return SparseExactPlant(model, Ts)
+
+
+def check_plant_kind(network, kind: str | None) -> None:
+    """Refuse an unknown plant kind, or a linear one for a network with imperfections (:func:`make_plant`)."""
+    if kind is None:
+        return
+    if kind not in PLANT_KINDS:
+        raise ModelError(f"plant: expected None (the network's plant) or one of {', '.join(PLANT_KINDS)}, "
+                         f"found {kind!r}")
+    refuse_imperfections(network, f"the linear plant {kind!r}")
+
+
+def refuse_imperfections(network, found: str) -> None:
+    """Refuse ``found`` (a plant other than the network's) when the network's ``[plant]`` sets an imperfection.
+
+    Raises
+    ------
+    ModelError
+        Naming the network, its imperfections and ``found``.
+    """
+    if not network.plant.is_linear(network):
+        raise ModelError(f"plant: expected None (the network's plant) for network {network.name!r}, whose [plant] "
+                         f"table sets {network.plant.describe()} ({found} would not simulate it), found {found}")
+
+
+def plant_name(network, kind: str | None = None) -> str:
+    """The name recorded for :func:`make_plant` ``(continuous_model(network), kind)``."""
+    if kind is not None:
+        return kind
+    return "exact" if network.plant.is_linear(network) else nonideal_name(network.plant)
 
 
 class EventPlant:
@@ -184,21 +253,32 @@ class EventPlant:
 
     States are full-size (every area of ``network``, in its state order); at each step only
     the areas in ``area_ids`` evolve, as the plant of the fixed sub-network of those areas
-    and the ties among them (built once per set of areas). Absent areas' states are NaN.
+    and the ties among them (built once per set of areas; its plant options are the
+    network's, restricted to those areas). Absent areas' states are NaN.
 
     Parameters
     ----------
     network : Network
         All areas and ties that ever exist.
-    kind : {"exact", "cvodes", "exact_sparse"}
-        The plant of each sub-network (:func:`make_plant`).
+    kind : {None, "exact", "cvodes", "exact_sparse"}
+        The plant of each sub-network (:func:`make_plant`; None: the network's).
+
+    Attributes
+    ----------
+    name : str
+        The plant recorded (:func:`plant_name`).
+
+    Raises
+    ------
+    ModelError
+        As :func:`make_plant`, at construction.
     """
 
-    def __init__(self, network, kind: str = "exact") -> None:
-        if kind not in PLANT_KINDS:
-            raise ModelError(f"plant: expected one of {', '.join(PLANT_KINDS)}, found {kind!r}")
+    def __init__(self, network, kind: str | None = None) -> None:
+        check_plant_kind(network, kind)
         self.network = network
         self.kind = kind
+        self.name = plant_name(network, kind)
         self._plants: dict[tuple[int, ...], tuple[object, np.ndarray]] = {}
 
     def plant(self, area_ids: tuple[int, ...]):
@@ -212,11 +292,17 @@ class EventPlant:
                                  state_indices(self.network, key))
         return self._plants[key]
 
-    def step(self, area_ids: tuple[int, ...], x: np.ndarray, u: np.ndarray, load: np.ndarray) -> np.ndarray:
-        """Full state one sample later; ``u`` and ``load`` are full-size (entries of absent areas unused)."""
+    def step(self, area_ids: tuple[int, ...], x: np.ndarray, u: np.ndarray, load: np.ndarray,
+             time: float = 0.0) -> np.ndarray:
+        """Full state one sample later; ``u`` and ``load`` are full-size (entries of absent areas unused).
+
+        Raises
+        ------
+        PlantError
+            When the plant cannot advance; ``time`` [s] is the sample's start, added to the error's.
+        """
         sim, rows = self.plant(area_ids)
         cols = [self.network.area_index(a) for a in sorted(area_ids, key=self.network.area_index)]
         out = np.full(self.network.n_states, np.nan)
-        out[rows] = sim.step(x[rows], u[cols], load[cols])
+        out[rows] = _step_at(time, sim, x[rows], u[cols], load[cols])
         return out
-

@@ -138,7 +138,8 @@ def network_at(network: Network, time: int) -> Network:
 
 
 def restrict(network: Network, area_ids, name: str | None = None) -> Network:
-    """The fixed sub-network of these areas: the ties among them, their load steps, no events.
+    """The fixed sub-network of these areas: the ties among them, their load steps and plant
+    options (:meth:`~pnsmpc.network.plant_options.PlantOptions.restrict`), no events.
 
     Its state order is the parent's order restricted to ``area_ids``; its name is ``name``
     (default ``"<name>[ids]"``).
@@ -156,7 +157,8 @@ def restrict(network: Network, area_ids, name: str | None = None) -> Network:
     return dataclasses.replace(
         network, name=label, areas=tuple(a for a in network.areas if a.id in keep),
         ties=tuple(t for t in network.ties if set(t.between) <= keep),
-        load_steps=tuple(s for s in network.load_steps if s.area in keep), events=())
+        load_steps=tuple(s for s in network.load_steps if s.area in keep), events=(),
+        plant=network.plant.restrict(keep))
 
 
 def event_notes(network: Network) -> list[str]:

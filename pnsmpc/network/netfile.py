@@ -29,6 +29,16 @@ Format (tables are counted from 1 in error messages, e.g. ``area[2].H``)::
     N = 15
     Q = [500.0, 0.01, 0.01, 10.0]
     R = 10.0
+    [plant]                     # optional imperfections of the simulated plant, all off by default
+    coupling = "nonlinear"      # tie power P_ij sin(dtheta_i - dtheta_j); default "linear"
+    rate_limit = 0.0017         # |d dPm/dt| <= rate_limit [p.u./s] in every area, > 0; default none
+    deadband = 0.0005           # governor deadband on domega [p.u.], >= 0; default 0
+    [[plant.area]]              # optional per-area overrides (pnsmpc.network.plant_options)
+    id = 2                      # an existing area id, one table per area
+    rate_limit = 0.1            # and/or deadband
+
+The controllers are designed on the linear model whatever ``[plant]`` says; the plant they
+run on is :mod:`pnsmpc.model.nonideal` when an imperfection acts.
 
 Every malformed file raises :class:`~pnsmpc.errors.NetworkFileError` naming the file,
 the field, what was expected and what was found. Unknown keys are errors.
@@ -45,16 +55,19 @@ from pnsmpc.errors import NetworkError, NetworkFileError
 from pnsmpc.io.atomic import write_text_atomic
 from pnsmpc.network.events import Event
 from pnsmpc.network.network import Area, LoadStep, MpcSettings, Network, TieLine
+from pnsmpc.network.plant_options import AreaPlantOptions, PlantOptions
 
 _REQUIRED, _OPTIONAL = True, False
 _TOP = {"name": _REQUIRED, "Ts": _OPTIONAL, "Tsim": _OPTIONAL, "area": _REQUIRED,
-        "tie": _OPTIONAL, "load_step": _OPTIONAL, "mpc": _OPTIONAL, "event": _OPTIONAL}
+        "tie": _OPTIONAL, "load_step": _OPTIONAL, "mpc": _OPTIONAL, "event": _OPTIONAL, "plant": _OPTIONAL}
 _AREA = {"id": _REQUIRED, "H": _REQUIRED, "R": _REQUIRED, "D": _REQUIRED, "Tt": _REQUIRED,
          "Tg": _REQUIRED, "theta_max": _OPTIONAL, "u_max": _REQUIRED}
 _TIE = {"between": _REQUIRED, "P": _REQUIRED}
 _STEP = {"time": _REQUIRED, "area": _REQUIRED, "level": _REQUIRED}
 _EVENT = {"time": _REQUIRED, "action": _REQUIRED, "area": _REQUIRED}
 _MPC = {"N": _OPTIONAL, "Q": _OPTIONAL, "R": _OPTIONAL}
+_PLANT = {"coupling": _OPTIONAL, "rate_limit": _OPTIONAL, "deadband": _OPTIONAL, "area": _OPTIONAL}
+_PLANT_AREA = {"id": _REQUIRED, "rate_limit": _OPTIONAL, "deadband": _OPTIONAL}
 
 
 class _Reader:
@@ -147,6 +160,25 @@ def _parse_mpc(r: _Reader, t: Any) -> MpcSettings:
     return MpcSettings(N=r.integer(t, "N", "mpc", default.N), Q=q, R=r.number(t, "R", "mpc", default.R))
 
 
+def _optional_number(r: _Reader, t: dict, key: str, where: str) -> float | None:
+    return r.number(t, key, where) if key in t else None
+
+
+def _parse_plant(r: _Reader, t: Any) -> PlantOptions:
+    r.check_keys(t, _PLANT, "plant")
+    coupling = t.get("coupling", "linear")
+    if not isinstance(coupling, str):
+        raise r.fail("plant.coupling", f"expected a string (linear or nonlinear), found {_kind(coupling)}")
+    areas = []
+    for k, o in enumerate(r.tables(t, "area"), 1):
+        where = f"plant.area[{k}]"
+        r.check_keys(o, _PLANT_AREA, where)
+        areas.append(AreaPlantOptions(id=r.integer(o, "id", where), rate_limit=_optional_number(r, o, "rate_limit", where),
+                                      deadband=_optional_number(r, o, "deadband", where)))
+    return PlantOptions(coupling=coupling, rate_limit=_optional_number(r, t, "rate_limit", "plant"),
+                        deadband=r.number(t, "deadband", "plant", 0.0), areas=tuple(areas))
+
+
 def network_from_dict(doc: dict, path: str = "<network>") -> Network:
     """Build a :class:`Network` from a parsed TOML document, validating every field.
 
@@ -164,9 +196,10 @@ def network_from_dict(doc: dict, path: str = "<network>") -> Network:
     steps = tuple(_parse_step(r, t, f"load_step[{k}]") for k, t in enumerate(r.tables(doc, "load_step"), 1))
     events = tuple(_parse_event(r, t, f"event[{k}]") for k, t in enumerate(r.tables(doc, "event"), 1))
     mpc = _parse_mpc(r, doc["mpc"]) if "mpc" in doc else MpcSettings()
+    plant = _parse_plant(r, doc["plant"]) if "plant" in doc else PlantOptions()
     try:
         return Network(name=name, areas=areas, ties=ties, load_steps=steps, Ts=r.number(doc, "Ts", "", 1.0),
-                       Tsim=r.integer(doc, "Tsim", "", 100), mpc=mpc, events=events)
+                       Tsim=r.integer(doc, "Tsim", "", 100), mpc=mpc, events=events, plant=plant)
     except NetworkFileError:
         raise
     except NetworkError as exc:
@@ -229,7 +262,19 @@ def network_to_text(network: Network) -> str:
         lines += ["[[event]]", f"time = {e.time}", f"action = {_toml_value(e.action)}", f"area = {e.area}", ""]
     m = network.mpc
     lines += ["[mpc]", f"N = {m.N}", f"Q = {_toml_value([float(q) for q in m.Q])}", f"R = {float(m.R)!r}", ""]
+    if network.plant != PlantOptions():
+        lines += _plant_lines(network.plant)
     return "\n".join(lines)
+
+
+def _plant_lines(p: PlantOptions) -> list[str]:
+    """The ``[plant]`` table of these options (keys left at their default are omitted)."""
+    lines = ["[plant]", f"coupling = {_toml_value(p.coupling)}", f"deadband = {float(p.deadband)!r}"]
+    lines += [f"rate_limit = {float(p.rate_limit)!r}"] if p.rate_limit is not None else []
+    for o in p.areas:
+        lines += ["", "[[plant.area]]", f"id = {o.id}"]
+        lines += [f"{k} = {float(getattr(o, k))!r}" for k in ("rate_limit", "deadband") if getattr(o, k) is not None]
+    return lines + [""]
 
 
 def write_network(network: Network, path: str | os.PathLike) -> None:

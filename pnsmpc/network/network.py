@@ -17,6 +17,7 @@ from pnsmpc.errors import NetworkError
 from pnsmpc.network.events import Event, validate_events
 from pnsmpc.network.graph import CouplingGraph
 from pnsmpc.network.layout import PM, PV, STATES_PER_AREA, THETA
+from pnsmpc.network.plant_options import PlantOptions, validate_plant_options
 
 
 @dataclass(frozen=True)
@@ -78,6 +79,8 @@ class Network:
     mpc : MpcSettings
     events : tuple of Event
         Timed plug-in / unplug events (:mod:`pnsmpc.network.events`); none by default.
+    plant : PlantOptions
+        Imperfections of the simulated plant (:mod:`pnsmpc.network.plant_options`); none by default.
 
     Raises
     ------
@@ -93,6 +96,7 @@ class Network:
     Tsim: int = 100
     mpc: MpcSettings = field(default_factory=MpcSettings)
     events: tuple[Event, ...] = ()
+    plant: PlantOptions = field(default_factory=PlantOptions)
 
     def __post_init__(self) -> None:
         validate_network(self)
@@ -223,3 +227,4 @@ def validate_network(net: Network) -> None:
         raise NetworkError("mpc.Q", f"expected 4 finite numbers >= 0, found {list(net.mpc.Q)}")
     _check_positive(net.mpc.R, "mpc.R")
     validate_events(net)
+    validate_plant_options(net)

@@ -18,7 +18,7 @@ from pnsmpc.control.protocol import Controller, ControllerSpec
 from pnsmpc.errors import ControllerConfigError, ModelError, NetworkError, PlantError
 from pnsmpc.model.continuous import ContinuousModel, continuous_model
 from pnsmpc.model.discretize import DiscreteModel
-from pnsmpc.model.plant import PLANT_KINDS, Plant, SampledPlant, make_plant
+from pnsmpc.model.plant import PLANT_KINDS, Plant, SampledPlant, make_plant, refuse_imperfections
 from pnsmpc.network.network import Network
 from pnsmpc.sim.checks import StepFailure, checked_step
 from pnsmpc.sim.metrics import eta_index, phi_index
@@ -32,7 +32,7 @@ def simulate_closed_loop(
     model: DiscreteModel | None = None,
     S: np.ndarray | None = None,
     label: str = "",
-    plant: str | Plant = "exact",
+    plant: str | Plant | None = None,
     x0: np.ndarray | None = None,
     on_step: Callable[[int], None] | None = None,
     plant_network: Network | None = None,
@@ -58,10 +58,16 @@ def simulate_closed_loop(
         when omitted). With a spec, it must equal the spec's S.
     label : str
         Controller label stored in the result, e.g. ``"MPCzero"`` (default: ``spec.label``).
-    plant : {"exact", "cvodes", "exact_sparse"} or Plant
-        The exact sampled plant, the cvodes-integrated one, the sparse exact one, or an
-        object that owns its state (:class:`pnsmpc.model.plant.Plant`: ``measure()``,
-        ``advance(u, load)``; e.g. an external simulator), used for this one run.
+    plant : {None, "exact", "cvodes", "exact_sparse"} or Plant
+        None (default): the network's plant (:func:`pnsmpc.model.plant.make_plant`): the exact
+        sampled plant, or, when its ``[plant]`` table sets an imperfection (nonlinear ties,
+        rate limits, deadbands), :class:`pnsmpc.model.nonideal.NonidealPlant`. A name: the
+        exact sampled plant, the cvodes-integrated one or the sparse exact one (networks
+        without imperfections). Or an object that owns its state
+        (:class:`pnsmpc.model.plant.Plant`: ``measure()``, ``advance(u, load)``; e.g. an
+        external simulator; networks without imperfections), used for this one run.
+        ``result.plant`` records which plant ran, e.g. ``"exact"`` or
+        ``"nonideal(coupling=nonlinear, rate_limit=0.0017)"``.
     x0 : ndarray, optional
         Initial state of a plant given by name (zero by default, as in the benchmark).
     on_step : callable, optional
@@ -69,8 +75,9 @@ def simulate_closed_loop(
     plant_network : Network, optional
         The plant actually simulated, when it differs from the model (robustness studies):
         same area ids, tie pairs and ``Ts`` as ``network``, other parameters (H, R, D, Tt,
-        Tg, P_ij) free. The loads, weights and bounds stay ``network``'s; the result's
-        ``Ac, Bc, Lc`` and Phi's tie coefficients are the plant's. Default: ``network``.
+        Tg, P_ij, ``[plant]`` imperfections) free. The loads, weights and bounds stay
+        ``network``'s; the result's ``Ac, Bc, Lc`` (the plant's linear model) and Phi's tie
+        coefficients are the plant's. Default: ``network``.
     measurement_noise : ndarray, shape (Tsim, n), optional
         Added to ``x(k)`` before the controller sees it (the plant and the indexes use the
         true state). Default: none.
@@ -92,6 +99,9 @@ def simulate_closed_loop(
 
     Raises
     ------
+    ModelError
+        For an unknown plant name, or a plant name or object for a plant network whose
+        ``[plant]`` table sets an imperfection.
     ControllerConfigError
         If the controller's spec differs from the network's ``[mpc]`` (horizon ``N``, ``Q``,
         ``R``) or from the ``model``/``S`` passed.
@@ -159,13 +169,14 @@ def simulate_closed_loop(
     )
 
 
-def _plant(plant: str | Plant, cont: ContinuousModel, network: Network, x0: np.ndarray | None) -> Plant:
-    """The plant the loop drives: a linear plant by name, started at ``x0``, or the caller's object."""
-    if isinstance(plant, str):
+def _plant(plant: str | Plant | None, cont: ContinuousModel, network: Network, x0: np.ndarray | None) -> Plant:
+    """The plant the loop drives: the network's or a linear plant by name, started at ``x0``, or the caller's object."""
+    if plant is None or isinstance(plant, str):
         return SampledPlant(make_plant(cont, plant, network.Ts), np.zeros(network.n_states) if x0 is None else x0)
     if not isinstance(plant, Plant):
-        raise ModelError(f"plant: expected one of {', '.join(PLANT_KINDS)} or an object with name, measure() "
+        raise ModelError(f"plant: expected None, one of {', '.join(PLANT_KINDS)} or an object with name, measure() "
                          f"and advance(u, load), found {type(plant).__name__}")
+    refuse_imperfections(cont.network, f"the plant object {plant.name!r}")
     if x0 is not None:
         raise ModelError("x0: expected none with a plant object (the plant owns its state)")
     return plant

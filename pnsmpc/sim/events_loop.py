@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import time
+import traceback
 from collections.abc import Callable
 from typing import Any
 
@@ -33,7 +34,7 @@ import numpy as np
 
 from lmi.errors import LmiError
 from pnsmpc.control.protocol import Controller, ControlStep
-from pnsmpc.errors import ControllerConfigError, NetworkError, PnsmpcError
+from pnsmpc.errors import ControllerConfigError, NetworkError, PlantError, PnsmpcError
 from pnsmpc.model.plant import EventPlant
 from pnsmpc.network.events import Event, initial_areas, ordered_events, restrict, state_indices
 from pnsmpc.network.network import Network
@@ -129,7 +130,7 @@ def simulate_with_events(
     *,
     rebuild: Callable[[Network], Controller] | None = None,
     label: str = "",
-    plant: str = "exact",
+    plant: str | None = None,
     x0: np.ndarray | None = None,
     on_step: Callable[[int], None] | None = None,
 ) -> SimulationResult:
@@ -144,8 +145,11 @@ def simulate_with_events(
     rebuild : callable, optional
         ``network_after -> controller`` for a controller without ``handle_event``
         (default :func:`default_rebuild`).
-    label, plant, on_step
+    label, on_step
         As in :func:`pnsmpc.simulate_closed_loop`.
+    plant : {None, "exact", "cvodes", "exact_sparse"}
+        The plant of each fixed sub-network (:class:`pnsmpc.model.plant.EventPlant`); None:
+        the network's (with its ``[plant]`` imperfections, restricted to the areas in).
     x0 : ndarray, optional
         Initial state of the areas in at t = 0 (zero by default).
 
@@ -185,12 +189,16 @@ def simulate_with_events(
         status.append(step.status)
         path.append(step.path)
         extras.append(_full_extras(step.extras or {}, cols, M))
-        x[k + 1] = sim.step(ids, x[k], np.nan_to_num(u[k]), loads[k])
+        try:
+            x[k + 1] = sim.step(ids, x[k], np.nan_to_num(u[k]), loads[k], time=k * network.Ts)
+        except PlantError as exc:
+            failure = StepFailure(k, "plant", str(exc), traceback.format_exc())
+            break
         if on_step is not None:
             on_step(k)
     return _result(network, x, u, loads, present, records, status, path, solve_time,
                    label or (spec.label if spec is not None else ""), spec,
-                   StepCommunication.from_extras(extras, M), failure, sim.kind)
+                   StepCommunication.from_extras(extras, M), failure, sim.name)
 
 
 def _events_at(k: int, pending: list[Event], network: Network, ids: tuple[int, ...], controller: Any,
