@@ -118,3 +118,57 @@ def test_missing_file(tmp_path):
 def test_unknown_scenario():
     with pytest.raises(NetworkError, match=r"scenario: expected one of scenario1, scenario2, scenario3 .*found 'scenario7'"):
         load_scenario("scenario7")
+
+
+PLANT = """
+[plant]
+coupling = "nonlinear"
+rate_limit = 0.0017
+deadband = 0.0005
+[[plant.area]]
+id = 2
+rate_limit = 0.1
+"""
+
+
+def test_plant_table_round_trip_and_per_area_values(tmp_path):
+    net = read_network(write(tmp_path, GOOD + PLANT))
+    assert net.plant.coupling == "nonlinear" and net.plant.describe() == (
+        "coupling=nonlinear, rate_limit=0.0017, deadband=0.0005; area 2: rate_limit=0.1")
+    assert net.plant.rate_limits(net).tolist() == [0.0017, 0.1] and net.plant.deadbands(net).tolist() == [0.0005] * 2
+    assert network_from_text(network_to_text(net)) == net
+    assert "[plant]" not in network_to_text(read_network(write(tmp_path, GOOD)))
+
+
+BAD_PLANT = [
+    ("negative rate limit", "[plant]\nrate_limit = -0.1\n", r"plant\.rate_limit: expected a finite number > 0, found -0\.1"),
+    ("zero rate limit", "[plant]\nrate_limit = 0.0\n", r"plant\.rate_limit: expected a finite number > 0, found 0\.0"),
+    ("infinite rate limit", "[plant]\nrate_limit = inf\n", r"plant\.rate_limit: expected a finite number > 0, found inf"),
+    ("rate limit not a number", '[plant]\nrate_limit = "fast"\n', r"plant\.rate_limit: expected a number, found str 'fast'"),
+    ("nan deadband", "[plant]\ndeadband = nan\n", r"plant\.deadband: expected a finite number >= 0, found nan"),
+    ("negative deadband", "[plant]\ndeadband = -1e-3\n", r"plant\.deadband: expected a finite number >= 0, found -0\.001"),
+    ("unknown coupling", '[plant]\ncoupling = "sine"\n', r"plant\.coupling: expected one of linear, nonlinear, found 'sine'"),
+    ("coupling not a string", "[plant]\ncoupling = 1\n", r"plant\.coupling: expected a string \(linear or nonlinear\), found int 1"),
+    ("unknown plant key", "[plant]\nratelimit = 0.1\n",
+     r"plant\.ratelimit: unknown key \(expected one of: coupling, rate_limit, deadband, area\)"),
+    ("plant not a table", None, r"plant: expected a table, found int 3"),
+    ("overrides not tables", "[plant]\narea = 3\n", r"plant\.area: expected an array of tables \[\[plant\.area\]\], found int 3"),
+    ("override of an unknown area", "[[plant.area]]\nid = 9\nrate_limit = 0.1\n",
+     r"plant\.area\[1\]\.id: expected the id of an existing area, found unknown id 9"),
+    ("second override of an area", "[[plant.area]]\nid = 2\n[[plant.area]]\nid = 2\n",
+     r"plant\.area\[2\]\.id: expected at most one override per area, found area 2 again"),
+    ("override without id", "[[plant.area]]\nrate_limit = 0.1\n", r"plant\.area\[1\]\.id: required field is missing"),
+    ("unknown override key", "[[plant.area]]\nid = 1\ncoupling = \"nonlinear\"\n",
+     r"plant\.area\[1\]\.coupling: unknown key \(expected one of: id, rate_limit, deadband\)"),
+    ("negative override rate limit", "[[plant.area]]\nid = 2\nrate_limit = -1.0\n",
+     r"plant\.area\[1\]\.rate_limit: expected a finite number > 0, found -1\.0"),
+    ("negative override deadband", "[[plant.area]]\nid = 2\ndeadband = -1.0\n",
+     r"plant\.area\[1\]\.deadband: expected a finite number >= 0, found -1\.0"),
+]
+
+
+@pytest.mark.parametrize("case, table, message", BAD_PLANT, ids=[b[0] for b in BAD_PLANT])
+def test_malformed_plant_table_names_file_and_field(tmp_path, case, table, message):
+    path = write(tmp_path, "plant = 3\n" + GOOD if table is None else GOOD + table)
+    with pytest.raises(NetworkFileError, match=re.escape(str(path)) + r": " + message):
+        read_network(path)

@@ -34,10 +34,14 @@ margin of fresh integrations from the output time before it (started at the inte
 zero), the state is taken there, the band takes the mode its motion points to, and the
 integration restarts. Every smooth piece is thus integrated without a kink inside. As the
 right-hand side is continuous, an instant off by ``dt`` perturbs the state by
-``O(dt^2)`` only; a graze shallower than the interpolant's error (below 1e-8 for the
-benchmark's areas) is not seen and perturbs the state by less than 1e-10. The state is the
-only memory: the modes at the start of a sample follow from it (and, on a surface, from
-the direction of motion).
+``O(dt^2)`` only. A graze (a margin that dips below zero and back between two output
+times) is found down to a depth of about 1e-10; a shallower one is not seen and perturbs
+the state by far less than the integration tolerance (3e-13 for a 1e-11 graze of a
+deadband). The state is the only memory: the modes at the start of a sample follow from
+it (and, on a surface, from the direction of motion).
+
+Accuracy: one sample agrees with an independent integration (scipy's DOP853 with event
+location, ``rtol = 1e-13``) to about 1e-11 with ``tol = 1e-12``.
 """
 
 from __future__ import annotations
@@ -121,15 +125,15 @@ class NonidealPlant:
             counted from the start of the sample.
         """
         fixed, x, t = np.concatenate([u, load]), np.asarray(x, dtype=float), 0.0
-        modes = self._modes(fixed, x, None)
+        modes = self._modes(fixed, x)
         for _ in range(MAX_SWITCHES + 1):
             seg = _Segment(self, fixed, x, modes, t)
             crossing = seg.first_crossing()
             if crossing is None:
                 return seg.end
-            tau, x = crossing
+            tau, x, band = crossing
             t += tau
-            before, modes = modes, self._modes(fixed, x, modes)
+            before, modes = modes, self._modes(fixed, x, modes, band)
             if np.array_equal(before, modes):
                 break
             self.switches += 1
@@ -153,13 +157,17 @@ class NonidealPlant:
         except RuntimeError as exc:
             raise PlantError(t, f"cvodes failed ({exc})") from exc
 
-    def _modes(self, fixed: np.ndarray, x: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
-        """The bands' modes at ``x``; a band on its surface takes the side its motion points to
-        (the field of ``previous`` modes, equal to every mode's there up to the margin)."""
+    def _modes(self, fixed: np.ndarray, x: np.ndarray, previous: np.ndarray | None = None,
+               crossed: int | None = None) -> np.ndarray:
+        """The bands' modes at ``x``. A band on its surface (within :data:`_MARGIN_TOL`, or the band
+        ``crossed`` just now) takes the side its motion points to, in the field of the ``previous``
+        modes (every mode's field is the same there, up to the margin)."""
         bands = self._bands
         v = bands.values(x)
         modes = np.where(np.abs(v) > bands.w, np.sign(v), 0.0)
         near = np.abs(np.abs(v) - bands.w) <= _MARGIN_TOL
+        if crossed is not None:
+            near[crossed] = True
         if near.any():
             dv = bands.values(self.derivative(fixed, modes if previous is None else previous, x[None, :])[0])
             modes = np.where(near, np.where(v * dv > 0, np.sign(v), 0.0), modes)
@@ -180,8 +188,8 @@ class _Segment:
     def end(self) -> np.ndarray:
         return self.X[-1]
 
-    def first_crossing(self) -> tuple[float, np.ndarray] | None:
-        """The segment's earliest switch ``(tau, x)``, ``tau`` from ``t0``; None if it has none."""
+    def first_crossing(self) -> tuple[float, np.ndarray, int] | None:
+        """The segment's earliest switch ``(tau, x, band)``, ``tau`` from ``t0``; None if it has none."""
         bands = self.plant._bands
         if not bands.n:
             return None
@@ -191,12 +199,11 @@ class _Segment:
         dip, s_dip = _hermite_min(g[:-1], dg[:-1], g[1:], dg[1:], dt)
         suspect = (g[1:] < -_MARGIN_TOL) | ((dip < -_MARGIN_TOL) & (s_dip > 0))
         for i in np.flatnonzero(suspect.any(axis=1)):
-            found = [self._root(i, c, g[i : i + 2, c], dg[i : i + 2, c], dt[i, 0], s_dip[i, c])
-                     for c in np.flatnonzero(suspect[i])]
-            found = [r for r in found if r is not None]
+            found = [(root, c // 2) for c in np.flatnonzero(suspect[i])
+                     if (root := self._root(i, c, g[i : i + 2, c], dg[i : i + 2, c], dt[i, 0], s_dip[i, c]))]
             if found:
-                tau, x = min(found, key=lambda r: r[0])
-                return self.taus[i] + tau, x
+                (tau, x), band = min(found, key=lambda r: r[0][0])
+                return self.taus[i] + tau, x, band
         return None
 
     def _margin(self, i: int, tau: float, c: int) -> tuple[np.ndarray, float, float]:

@@ -223,8 +223,8 @@ def check_plant_kind(network, kind: str | None) -> None:
     if kind is None:
         return
     if kind not in PLANT_KINDS:
-        raise ModelError(f"plant: expected None (the network's plant) or one of {', '.join(PLANT_KINDS)}, "
-                         f"found {kind!r}")
+        raise ModelError(f"plant: expected one of {', '.join(PLANT_KINDS)}, found {kind!r} "
+                         "(or None: the network's plant)")
     refuse_imperfections(network, f"the linear plant {kind!r}")
 
 

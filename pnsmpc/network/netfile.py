@@ -169,8 +169,11 @@ def _parse_plant(r: _Reader, t: Any) -> PlantOptions:
     coupling = t.get("coupling", "linear")
     if not isinstance(coupling, str):
         raise r.fail("plant.coupling", f"expected a string (linear or nonlinear), found {_kind(coupling)}")
+    overrides = t.get("area", [])
+    if not isinstance(overrides, list):
+        raise r.fail("plant.area", f"expected an array of tables [[plant.area]], found {_kind(overrides)}")
     areas = []
-    for k, o in enumerate(r.tables(t, "area"), 1):
+    for k, o in enumerate(overrides, 1):
         where = f"plant.area[{k}]"
         r.check_keys(o, _PLANT_AREA, where)
         areas.append(AreaPlantOptions(id=r.integer(o, "id", where), rate_limit=_optional_number(r, o, "rate_limit", where),

@@ -174,8 +174,8 @@ def _plant(plant: str | Plant | None, cont: ContinuousModel, network: Network, x
     if plant is None or isinstance(plant, str):
         return SampledPlant(make_plant(cont, plant, network.Ts), np.zeros(network.n_states) if x0 is None else x0)
     if not isinstance(plant, Plant):
-        raise ModelError(f"plant: expected None, one of {', '.join(PLANT_KINDS)} or an object with name, measure() "
-                         f"and advance(u, load), found {type(plant).__name__}")
+        raise ModelError(f"plant: expected one of {', '.join(PLANT_KINDS)}, None (the network's plant) or an object "
+                         f"with name, measure() and advance(u, load), found {type(plant).__name__}")
     refuse_imperfections(cont.network, f"the plant object {plant.name!r}")
     if x0 is not None:
         raise ModelError("x0: expected none with a plant object (the plant owns its state)")
