@@ -32,8 +32,10 @@ def with_plant(net: Network, **options) -> Network:
     return dataclasses.replace(net, plant=PlantOptions(**options))
 
 
-def replay(net: Network, x, u, load, *, max_step: float = 0.01) -> tuple[np.ndarray, int]:
-    """One sample of ``net``'s plant from ``x``, and the number of mode switches, by DOP853.
+def replay(net: Network, x, u, load, *, sine: bool = False, rate=None, dead=None,
+           max_step: float = 0.01) -> tuple[np.ndarray, int]:
+    """One sample from ``x`` of ``net`` with sine ties, rate limits ``rate`` and deadbands ``dead``
+    (per area, in state order; inf and 0 for none), and the number of mode switches, by DOP853.
 
     Piecewise: in fixed modes (rate limit saturated low / free / high, speed below / inside /
     above the deadband) the field is smooth; a terminal event on the mode's margin stops the
@@ -41,11 +43,12 @@ def replay(net: Network, x, u, load, *, max_step: float = 0.01) -> tuple[np.ndar
     """
     M = net.n_areas
     H, R, D, Tt, Tg = (np.array([getattr(a, k) for a in net.areas]) for k in ("H", "R", "D", "Tt", "Tg"))
-    r, d = net.plant.rate_limits(net), net.plant.deadbands(net)
+    r = np.full(M, np.inf) if rate is None else np.asarray(rate, dtype=float)
+    d = np.zeros(M) if dead is None else np.asarray(dead, dtype=float)
     r_or_0 = np.where(np.isfinite(r), r, 0.0)
     ties = np.array(net.tie_indices(), dtype=float).reshape(-1, 3)
     i, j, P = ties[:, 0].astype(int), ties[:, 1].astype(int), ties[:, 2]
-    tie = np.sin if net.plant.coupling == "nonlinear" else (lambda a: a)
+    tie = np.sin if sine else (lambda a: a)
 
     def rhs(x, k_rate, k_dead):
         th, om, pm, pv = x.reshape(M, 4).T
@@ -108,19 +111,20 @@ ANGLES = (np.kron([0.4, -0.3, 0.5, -0.4, 0.2], [1, 0, 0, 0]) + np.kron(np.ones(5
 
 OVERRIDES = (AreaPlantOptions(2, rate_limit=0.05), AreaPlantOptions(4, deadband=0.0), AreaPlantOptions(5, deadband=1e-3))
 
-REPLAYS = [
-    ("coupling", dict(coupling="nonlinear"), ANGLES, 0),
-    ("rate_limit", dict(rate_limit=0.01), random_point(2), 10),
-    ("deadband", dict(deadband=1e-3), random_point(2), 5),
-    ("all", dict(coupling="nonlinear", rate_limit=0.02, deadband=5e-4, areas=OVERRIDES), random_point(2), 10),
+REPLAYS = [  # the options, the same per area for the replay, a point where they act
+    ("coupling", dict(coupling="nonlinear"), dict(sine=True), ANGLES, 0),
+    ("rate_limit", dict(rate_limit=0.01), dict(rate=[0.01] * 5), random_point(2), 10),
+    ("deadband", dict(deadband=1e-3), dict(dead=[1e-3] * 5), random_point(2), 5),
+    ("all", dict(coupling="nonlinear", rate_limit=0.02, deadband=5e-4, areas=OVERRIDES),
+     dict(sine=True, rate=[0.02, 0.05, 0.02, 0.02, 0.02], dead=[5e-4, 5e-4, 5e-4, 0.0, 1e-3]), random_point(2), 10),
 ]
 
 
-@pytest.mark.parametrize("case, options, point, min_switches", REPLAYS, ids=[c[0] for c in REPLAYS])
-def test_one_step_agrees_with_an_independent_integrator(case, options, point, min_switches):
+@pytest.mark.parametrize("case, options, same, point, min_switches", REPLAYS, ids=[c[0] for c in REPLAYS])
+def test_one_step_agrees_with_an_independent_integrator(case, options, same, point, min_switches):
     net = with_plant(SCENARIO2, **options)
     ours, switches = one_step(net, *point)
-    theirs, their_switches = replay(net, *point)
+    theirs, their_switches = replay(SCENARIO2, *point, **same)
     assert np.max(np.abs(ours - theirs)) <= REPLAY_TOL
     assert switches == their_switches >= min_switches  # the kinks are inside the step, located by both
     linear = ExactPlant(continuous_model(SCENARIO2)).step(*point)
@@ -137,14 +141,15 @@ def test_a_graze_between_two_output_times_is_located():
 
     sol = solve_ivp(inside, (0, 1), x0, method="DOP853", rtol=1e-13, atol=1e-15, dense_output=True)
     peak = minimize_scalar(lambda t: -sol.sol(t)[1], bounds=(0.6, 0.75), method="bounded", options={"xatol": 1e-12})
-    net = Network(name="one", areas=(area,), plant=PlantOptions(deadband=-peak.fun - 3e-8))
-    out = replay(net, x0, zero, zero, max_step=2e-3)
-    exits = [t for t in np.linspace(peak.x - 0.01, peak.x + 0.01, 2001) if sol.sol(t)[1] > net.plant.deadband]
+    d = -peak.fun - 3e-8
+    net = Network(name="one", areas=(area,), plant=PlantOptions(deadband=d))
+    out = replay(net, x0, zero, zero, dead=[d], max_step=2e-3)
+    exits = [t for t in np.linspace(peak.x - 0.01, peak.x + 0.01, 2001) if sol.sol(t)[1] > d]
     assert np.floor(exits[0] / GRID_SPACING) == np.floor(exits[-1] / GRID_SPACING)  # no output time inside the dip
     ours, switches = one_step(net, x0, zero, zero)
     assert out[1] == switches == 2
     assert np.max(np.abs(ours - out[0])) <= REPLAY_TOL
-    missed = replay(dataclasses.replace(net, plant=PlantOptions(deadband=-peak.fun + 1e-6)), x0, zero, zero)[0]
+    missed = replay(net, x0, zero, zero, dead=[-peak.fun + 1e-6])[0]  # a band the speed does not leave
     assert np.max(np.abs(missed - out[0])) > 5 * REPLAY_TOL  # missing the graze would show
 
 
@@ -295,12 +300,13 @@ def test_a_plant_other_than_the_networks_is_refused_before_any_step():
     net = with_plant(SCENARIO2, deadband=1e-3)
     ctrl = pnsmpc.make_controller(net, "D", "zero")
     with pytest.raises(ModelError, match=r"plant: expected None \(the network's plant\) for network 'scenario2', "
-                       r"whose \[plant\] table sets deadband=0\.001 \(the linear plant 'cvodes' would not simulate"):
+                       r"whose \[plant\] table sets deadband=0\.001, found the linear plant 'cvodes', which would "
+                       r"not simulate it"):
         pnsmpc.simulate_closed_loop(net, ctrl, plant="cvodes")
     obj = SampledPlant(ExactPlant(continuous_model(SCENARIO2)), np.zeros(20))
-    with pytest.raises(ModelError, match=r"the plant object 'exact' would not simulate it"):
+    with pytest.raises(ModelError, match=r"found the plant object 'exact', which would not simulate it"):
         pnsmpc.simulate_closed_loop(net, ctrl, plant=obj)
-    with pytest.raises(ModelError, match=r"the linear plant 'exact' would not simulate it"):
+    with pytest.raises(ModelError, match=r"found the linear plant 'exact', which would not simulate it"):
         EventPlant(net, "exact")
 
 

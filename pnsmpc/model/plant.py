@@ -29,6 +29,10 @@ from pnsmpc.errors import ModelError, PlantError
 from pnsmpc.model.continuous import ContinuousModel, continuous_model
 from pnsmpc.model.discretize import discretize
 from pnsmpc.model.nonideal import NonidealPlant, nonideal_name
+from pnsmpc.network.network import Network
+
+__all__ = ["PLANT_KINDS", "EventPlant", "ExactPlant", "IntegratorPlant", "Plant", "SampledPlant", "SparseExactPlant",
+           "check_plant_kind", "make_plant", "plant_name", "refuse_imperfections"]
 
 
 @runtime_checkable
@@ -218,7 +222,7 @@ def make_plant(model: ContinuousModel, kind: str | None = None,
     return SparseExactPlant(model, Ts)
 
 
-def check_plant_kind(network, kind: str | None) -> None:
+def check_plant_kind(network: Network, kind: str | None) -> None:
     """Refuse an unknown plant kind, or a linear one for a network with imperfections (:func:`make_plant`)."""
     if kind is None:
         return
@@ -228,7 +232,7 @@ def check_plant_kind(network, kind: str | None) -> None:
     refuse_imperfections(network, f"the linear plant {kind!r}")
 
 
-def refuse_imperfections(network, found: str) -> None:
+def refuse_imperfections(network: Network, found: str) -> None:
     """Refuse ``found`` (a plant other than the network's) when the network's ``[plant]`` sets an imperfection.
 
     Raises
@@ -238,10 +242,10 @@ def refuse_imperfections(network, found: str) -> None:
     """
     if not network.plant.is_linear(network):
         raise ModelError(f"plant: expected None (the network's plant) for network {network.name!r}, whose [plant] "
-                         f"table sets {network.plant.describe()} ({found} would not simulate it), found {found}")
+                         f"table sets {network.plant.describe()}, found {found}, which would not simulate it")
 
 
-def plant_name(network, kind: str | None = None) -> str:
+def plant_name(network: Network, kind: str | None = None) -> str:
     """The name recorded for :func:`make_plant` ``(continuous_model(network), kind)``."""
     if kind is not None:
         return kind
@@ -274,7 +278,7 @@ class EventPlant:
         As :func:`make_plant`, at construction.
     """
 
-    def __init__(self, network, kind: str | None = None) -> None:
+    def __init__(self, network: Network, kind: str | None = None) -> None:
         check_plant_kind(network, kind)
         self.network = network
         self.kind = kind
