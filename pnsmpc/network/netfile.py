@@ -271,7 +271,7 @@ def network_to_text(network: Network) -> str:
 
 
 def _plant_lines(p: PlantOptions) -> list[str]:
-    """The ``[plant]`` table of these options (keys left at their default are omitted)."""
+    """The ``[plant]`` table of these options (``rate_limit`` and the overrides' keys only when set)."""
     lines = ["[plant]", f"coupling = {_toml_value(p.coupling)}", f"deadband = {float(p.deadband)!r}"]
     lines += [f"rate_limit = {float(p.rate_limit)!r}"] if p.rate_limit is not None else []
     for o in p.areas:
