@@ -42,8 +42,9 @@ from pnsmpc.network.network import Network
 __all__ = ["CENTRALIZED_OPTIONS", "DISTRIBUTED_KINDS", "MPC_NAMES", "event_options", "formulation",
            "make_controller", "options_type", "supported_mpc"]
 
-CENTRALIZED_OPTIONS = ("cache_size", "max_map_tries", "tol", "solver_options", "soft_method")
-"""Keys accepted in ``options`` by the centralized controller (keywords of CentralizedMpc)."""
+CENTRALIZED_OPTIONS = ("cache_size", "max_map_tries", "tol")
+"""Keys accepted in ``options`` by the centralized controller (keywords of CentralizedMpc;
+the sparse formulation takes ``tol`` only)."""
 
 CENTRALIZED_GUARANTEES = {
     "full": "recursive feasibility and asymptotic stability (terminal set)",
@@ -171,10 +172,10 @@ def _centralized_options(options: dict | None) -> dict:
 def _centralized(network: Network, model: DiscreteModel, mpc: str, solver: str, options: dict | None) -> Any:
     kwargs = _centralized_options(options)
     sparse = formulation(network, mpc) == "sparse"
-    if sparse and sorted(set(kwargs) - {"solver_options"}):
-        raise ControllerConfigError(f"options: {sorted(set(kwargs) - {'solver_options'})} do not apply to the "
+    if sparse and sorted(set(kwargs) - {"tol"}):
+        raise ControllerConfigError(f"options: {sorted(set(kwargs) - {'tol'})} do not apply to the "
                                     f"sparse formulation chosen for {network.n_states} states and "
-                                    f"N = {network.mpc.N}; expected only 'solver_options'")
+                                    f"N = {network.mpc.N}; expected only 'tol'")
     start = time.perf_counter()
     design = terminal_design(network, model, mpc)
     design_time = time.perf_counter() - start

@@ -1,21 +1,21 @@
-"""Tolerances and solver defaults of pnsmpc, in one place.
+"""Tolerances and solver defaults of pnsmpc, in one place, by section.
 
 Each constant says what it is relative to. They are plain module constants (never
 changed at run time by pnsmpc); a caller who needs other values passes them as the
 ``tol`` / ``options`` arguments of the classes that use them. :mod:`lmi` keeps its own
-tolerances: it knows nothing about pnsmpc.
+(:mod:`lmi.settings`): it knows nothing about pnsmpc.
 """
 
 from __future__ import annotations
 
 __all__ = [
-    "ACTIVE_MULTIPLIER_TOL", "ACTIVE_SLACK_TOL", "CLARABEL_KTRATIO", "CLARABEL_MAX_ITER",
-    "CLARABEL_TOL", "DEFAULT_QP_SOLVER", "INPUT_BOUND_TOL", "LAW_CACHE_SIZE", "MAX_LAW_TRIES", "PD_TOL",
-    "PLUGIN_OPTIONS", "POLISH_ACCEPT_TOL", "POLISH_ITERATIONS", "POLISH_TOL", "PSD_TOL",
-    "ROWS_DENSE_BYTES", "SIGN_TOL", "SOFT_CLARABEL_TOL", "SOFT_DAQP_PRIMAL_TOL", "SOFT_DUAL_DRIFT_TOL", "SOFT_DUAL_MAX_ROWS",
-    "SOFT_PENALTY", "SOFT_QP_SOLVER", "SOFT_QUADRATIC",
-    "SOFT_VERIFIED_MAX_VARIABLES", "SOFT_WARM_SETS", "SOFT_WARM_SIMILARITY", "SPARSE_SOFT_MAX_VARIABLES",
-    "SYMMETRY_ATOL", "SYMMETRY_RTOL",
+    "ACTIVE_MULTIPLIER_TOL", "ACTIVE_SLACK_TOL", "CLARABEL_KTRATIO", "CLARABEL_MAX_ITER", "CLARABEL_TOL",
+    "CONDENSED_MAX_HORIZON", "CONDENSED_MAX_STATES", "FARKAS_FREE_TOL", "INPUT_BOUND_TOL", "LAW_CACHE_SIZE",
+    "MAX_LAW_TRIES", "PD_TOL", "POLISH_ACCEPT_TOL", "POLISH_ITERATIONS", "POLISH_TOL", "PSD_TOL",
+    "ROWS_DENSE_BYTES", "SIGN_TOL", "SOFT_CLARABEL_TOL", "SOFT_DAQP_PRIMAL_TOL", "SOFT_PENALTY",
+    "SOFT_QUADRATIC", "SOFT_VERIFIED_MAX_VARIABLES", "SPARSE_DEPENDENCE_TOL", "SPARSE_DIVERGENCE",
+    "SPARSE_FEASIBILITY_TOL", "SPARSE_MAX_REFINE", "SPARSE_REFINE_TOL", "SPARSE_REGULARIZATION",
+    "SPARSE_SINGULAR_TOL", "SPARSE_SOFT_MAX_VARIABLES", "SYMMETRY_ATOL", "SYMMETRY_RTOL",
     "TERMINAL_LEVEL_RTOL", "TIGHT_SLACK_TOL", "VERIFY_TOL",
 ]
 
@@ -39,7 +39,7 @@ PD_TOL = 1e-12
 #: positive semidefinite: min eigenvalue >= -PSD_TOL * max(1, max|M|)
 PSD_TOL = 1e-9
 
-# --------------------------------------------------------------------------- active sets
+# --------------------------------------------------------------------------- condensed QP: active sets
 #: a solver multiplier marks its row active when |lambda| > ACTIVE_MULTIPLIER_TOL * max(1, max|lambda|)
 ACTIVE_MULTIPLIER_TOL = 1e-9
 #: ... and the row's slack is <= ACTIVE_SLACK_TOL * (1 + |b0|) (b0: the row's constant bound)
@@ -53,60 +53,58 @@ MAX_LAW_TRIES = 3
 #: this many bytes (fewer numpy calls per QP step), else kept as an index map (no copies)
 ROWS_DENSE_BYTES = 8 * 2**20
 
-# --------------------------------------------------------------------------- QP plugins
-#: the casadi.conic plugin used by default: the fastest exact plugin measured by
-#: experiments/bench_solvers.py (README, "solvers")
-DEFAULT_QP_SOLVER = "daqp"
-#: options of each accepted casadi.conic plugin (HiGHS is refused, see pnsmpc.qp.backend)
-PLUGIN_OPTIONS: dict[str, dict] = {
-    "qpoases": {"printLevel": "none", "sparse": False, "error_on_fail": False},
-    "daqp": {"error_on_fail": False},
-    "osqp": {"error_on_fail": False, "warm_start_primal": True, "warm_start_dual": True,
-             "osqp": {"verbose": False, "eps_abs": 1e-10, "eps_rel": 1e-10, "polish": True,
-                      "max_iter": 100000}},
-    "proxqp": {"error_on_fail": False, "proxqp": {"eps_abs": 1e-10, "max_iter": 10000}},
-    "hpipm": {"error_on_fail": False, "hpipm": {"res_g_max": 1e-11, "res_b_max": 1e-11,
-                                                "res_d_max": 1e-11, "res_m_max": 1e-11,
-                                                "iter_max": 200}},
-}
+# --------------------------------------------------------------------------- sparse QP
+# (pnsmpc.qp.sparse_box: the Schur dual active-set method on one LDL' factorization)
+#: relative regularization of the LDL' factorization of K0 = [[H, C'], [C, 0]]: +-delta I with
+#: delta = SPARSE_REGULARIZATION * max(1, max|K0|) (removed by iterative refinement)
+SPARSE_REGULARIZATION = 1e-12
+#: iterative refinement stops at the backward error max|K0 y - rhs| <= SPARSE_REFINE_TOL *
+#: max(1, max|rhs|, ||K0||_inf max|y|), after SPARSE_MAX_REFINE steps, or when a step no
+#: longer reduces the residual
+SPARSE_REFINE_TOL = 1e-14
+SPARSE_MAX_REFINE = 6
+#: K0 is refused as singular when a test solve leaves a residual above SPARSE_SINGULAR_TOL *
+#: max(1, max|rhs|) (a regular one leaves rounding level: 5.6e-8 at 131 000 unknowns)
+SPARSE_SINGULAR_TOL = 1e-6
+#: a bound counts as violated above SPARSE_FEASIBILITY_TOL (absolute; kept below VERIFY_TOL)
+SPARSE_FEASIBILITY_TOL = 1e-10
+#: an added bound is a combination of the working set when its Schur pivot is below
+#: SPARSE_DEPENDENCE_TOL times its diagonal entry of K0^-1
+SPARSE_DEPENDENCE_TOL = 1e-8
+#: the iterations stop ("diverged") when a multiplier exceeds SPARSE_DIVERGENCE * max(1, max|g|)
+SPARSE_DIVERGENCE = 1e12
+#: a Farkas certificate's C'nu counts as zero on the unbounded entries below
+#: FARKAS_FREE_TOL * max|C'nu|
+FARKAS_FREE_TOL = 1e-12
+#: the centralized controller is the condensed one up to this many states and this horizon
+#: (pnsmpc.control.sparse.choose_formulation); larger zero-terminal problems are sparse
+CONDENSED_MAX_STATES = 40
+CONDENSED_MAX_HORIZON = 30
 
 # --------------------------------------------------------------------------- soft re-solve
 #: exact L1 penalty rho on the slacks of the soft QP (above the largest multiplier of P^N
 #: the soft problem has the solution of P^N whenever P^N is feasible)
 SOFT_PENALTY = 1e6
 #: ... plus c/2 |slack|^2 with c = SOFT_QUADRATIC * max(1, max|H|): zero slope at zero
-#: slack (exactness kept), a strictly convex soft QP for the verified layer
+#: slack (exactness kept), a strictly convex soft QP
 SOFT_QUADRATIC = 1.0
-#: the plugin of the soft re-solve's verified solver
-SOFT_QP_SOLVER = "daqp"
-#: primal feasibility tolerance of DAQP's own soft rows (:mod:`pnsmpc.qp.soft_daqp`; DAQP's
-#: default 1e-6 left one of 200 scenario-2 answers at a KKT residual of 7e-7 > VERIFY_TOL)
+#: primal feasibility tolerance of DAQP's own soft rows (:mod:`pnsmpc.qp.soft_daqp`; absolute,
+#: in the rows' units; DAQP's default 1e-6 left one of 200 scenario-2 answers at a KKT
+#: residual of 7e-7 > VERIFY_TOL)
 SOFT_DAQP_PRIMAL_TOL = 1e-10
-
-#: above this many soft variables (z and slacks) the dense laws cost too much: Clarabel
+#: DAQP's verified soft rows up to this many soft variables (z and slacks; dense laws and
+#: data); above, Clarabel (pnsmpc.qp.soft.SparseSoftQp)
 SOFT_VERIFIED_MAX_VARIABLES = 2000
-#: the soft dual active-set solver keeps the dual Hessian of all one-sided rows (r x r
-#: floats): up to this many rows (32 MB); above, the verified layer (DAQP) alone
-SOFT_DUAL_MAX_ROWS = 2000
-#: ... which recomputes its multipliers from scratch when an active row's value drifts from
-#: zero by more than SOFT_DUAL_DRIFT_TOL * max(1, max|row values at the start|)
-SOFT_DUAL_DRIFT_TOL = 1e-11
-#: working sets of earlier soft answers kept as warm starts of the soft dual active-set solver
-SOFT_WARM_SETS = 16
-#: ... the one used is the most similar (Jaccard index of the rows violated at the
-#: unconstrained optimum), when at least SOFT_WARM_SIMILARITY; otherwise a cold start
-SOFT_WARM_SIMILARITY = 0.7
-#: the sparse MPC's soft re-solve (Clarabel, pnsmpc.control.sparse_soft) runs up to this many
-#: soft variables (z, state-bound and terminal slacks); above, a step without an optimum
-#: shifts the previous plan. Measured, one thread: 0.5 s at 10 700 (100 areas, N = 15),
-#: 18-21 s at 107 000 (1000 areas), where the certified infeasible step alone takes 0.3-0.5 s
+#: the sparse MPC's soft re-solve (Clarabel) runs up to this many soft variables (z, state-bound
+#: and terminal slacks); above, a step without an optimum shifts the previous plan. Measured,
+#: one thread: 0.5 s at 10 700 (100 areas, N = 15), 18-21 s at 107 000 (1000 areas)
 SPARSE_SOFT_MAX_VARIABLES = 20000
 
 # --------------------------------------------------------------------------- Clarabel (SOCP)
 #: Clarabel's tol_gap_abs = tol_gap_rel = tol_feas for the ellipsoid SOCP (absolute/relative
 #: gap and feasibility in Clarabel's own scaled norms)
 CLARABEL_TOL = 1e-12
-#: ... for the phase-1 LP of the soft re-solve
+#: ... for the soft re-solve and its phase-1 LP
 SOFT_CLARABEL_TOL = 1e-10
 CLARABEL_KTRATIO = 1e-10
 CLARABEL_MAX_ITER = 200

@@ -25,6 +25,22 @@ previous plan shifted / the equilibrium input clipped was applied."""
 STATUSES: tuple[str, ...] = get_args(StepStatus)
 """The step statuses, in order of :data:`StepStatus`."""
 
+StepPath = Literal["active_set_map", "qp", "qp_unpolished", "socp", "soft_qp", "shifted_plan",
+                   "clipped_equilibrium", "sparse_schur", "decentralized", "jacobi", "admm",
+                   "local_gain_clipped", "hold"]
+"""How a step's answer was found. Centralized condensed MPC: ``"active_set_map"`` (a cached
+affine law), ``"qp"`` (DAQP, polished by its active set's law), ``"qp_unpolished"`` (DAQP's
+own point, KKT-verified), ``"socp"`` (the terminal ellipsoid active: Clarabel, polished);
+sparse MPC: ``"sparse_schur"`` (the Schur dual active-set method); both: ``"soft_qp"`` (the
+exact-penalty soft re-solve), ``"shifted_plan"`` (the previous plan shifted),
+``"clipped_equilibrium"`` (the equilibrium input clipped). Local controllers:
+``"decentralized"``, ``"jacobi"``, ``"admm"``, ``"local_gain_clipped"`` (pnp-dempc without a
+local optimum), and ``"hold"`` (the closed loop's input while no area is present). A user's
+controller may report its own path."""
+
+PATHS: tuple[str, ...] = get_args(StepPath)
+"""The step paths, in order of :data:`StepPath`."""
+
 
 @dataclass
 class ControlStep:
@@ -38,8 +54,8 @@ class ControlStep:
         One of :data:`STATUSES`.
     solve_time : float
         Wall time of the step [s].
-    path : str
-        How the answer was found (e.g. ``"active_set_map"``, ``"qp"``, ``"socp"``).
+    path : StepPath
+        How the answer was found (one of :data:`PATHS` for pnsmpc's controllers).
     extras : dict
         Details: ``reason``, ``kkt`` (worst verified residual), ``polished``, ...
     u_plan : ndarray, shape (N, m), optional
@@ -61,7 +77,7 @@ class ControlStep:
     u: np.ndarray
     status: StepStatus
     solve_time: float
-    path: str
+    path: StepPath
     extras: dict = field(default_factory=dict)
     u_plan: np.ndarray | None = None
     multipliers: dict | None = None

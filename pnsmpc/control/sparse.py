@@ -18,19 +18,14 @@ block-banded with the sparsity of ``(A, B)`` (with ``Dss``, A has the sparsity o
 tie-line graph), and the KKT matrix ``[[H, C'], [C, 0]]`` does not depend on
 ``(x0, load)``.
 
-Solvers (``solver=``):
-
-* ``"schur"`` (default): :class:`pnsmpc.qp.sparse_box.SparseBoxQp`, a dual
-  active-set method on one sparse LDL' factorization of that KKT matrix (made when the
-  controller is built), working-set changes by Schur complement, warm-started from the
-  previous step's active set. Per step: one sparse solve plus one per new active bound.
-* ``casadi.conic`` plugins on the same QP, for comparison: ``"osqp"``, ``"qrqp"``,
-  ``"proxqp"``, ``"qpoases"`` (sparse mode).
-
-Every step's answer is verified on the QP data (stationarity, equalities, bounds,
-multiplier signs and complementarity; :func:`pnsmpc.qp.sparse_box.box_qp_kkt_residual`)
-and is ``"optimal"`` only when the worst residual is at most the verification tolerance
-(:data:`pnsmpc.settings.VERIFY_TOL`), for every solver.
+The QP is solved by :class:`pnsmpc.qp.sparse_box.SparseBoxQp` (``solver="schur"``, the one
+solver of this formulation): a dual active-set method on one sparse LDL' factorization of
+that KKT matrix (made when the controller is built), working-set changes by Schur
+complement, warm-started from the previous step's active set. Per step: one sparse solve
+plus one per new active bound. Every answer is verified on the QP data (stationarity,
+equalities, bounds, multiplier signs and complementarity;
+:func:`pnsmpc.qp.sparse_box.box_qp_kkt_residual`) and is ``"optimal"`` only when the worst
+residual is at most the verification tolerance (:data:`pnsmpc.settings.VERIFY_TOL`).
 
 Statuses (u is always within the input bounds): ``"optimal"``; ``"infeasible_load"``
 (uO or xO outside the bounds) and ``"infeasible"`` (the dual active-set method stopped
@@ -40,8 +35,9 @@ positive: by weak duality from the method's dual ray, :meth:`SparseBoxQp.farkas_
 P^N has no feasible point; ``extras["min_violation"]`` is that certified lower bound);
 ``"solver_failed"`` (no verified answer, incl. a QP optimum outside the terminal ellipsoid,
 see below). When not optimal, u comes, as in the condensed controller, from the soft
-re-solve (path ``soft_qp``: state bounds and x(N) = xO relaxed by the exact penalty,
-:mod:`pnsmpc.control.sparse_soft`, Clarabel, not verified; ``extras["max_slack"]``), up to
+re-solve (path ``soft_qp``: state bounds and x(N) = xO relaxed by the exact penalty of
+:mod:`pnsmpc.qp.soft`, the dynamics and input bounds hard; Clarabel,
+:class:`pnsmpc.qp.soft.SparseSoftQp`, not verified; ``extras["max_slack"]``), up to
 :data:`pnsmpc.settings.SPARSE_SOFT_MAX_VARIABLES` soft variables; above, when it fails or
 when the ellipsoid is the trouble, the previous plan shifted (path
 ``shifted_plan``) or else uO clipped to the bounds (path ``clipped_equilibrium``);
@@ -58,40 +54,26 @@ from __future__ import annotations
 
 import time
 
-import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
 from pnsmpc.control.protocol import ControllerSpec, ControlStep
-from pnsmpc.control.sparse_soft import SparseSoftQp
 from pnsmpc.errors import ControllerConfigError, ModelError
 from pnsmpc.mpc.problem import MpcProblem
-from pnsmpc.qp.sparse_box import SparseBoxQp, box_qp_kkt_residual
-from pnsmpc.settings import SPARSE_SOFT_MAX_VARIABLES, TERMINAL_LEVEL_RTOL, VERIFY_TOL
+from pnsmpc.qp.soft import SparseSoftQp
+from pnsmpc.qp.sparse_box import SparseBoxQp
+from pnsmpc.settings import (
+    CONDENSED_MAX_HORIZON,
+    CONDENSED_MAX_STATES,
+    SPARSE_SOFT_MAX_VARIABLES,
+    TERMINAL_LEVEL_RTOL,
+    VERIFY_TOL,
+)
 
-__all__ = ["CONDENSED_MAX_STATES", "SPARSE_SOLVERS", "SparseMpc", "choose_formulation"]
+__all__ = ["SPARSE_SOLVERS", "SparseMpc", "choose_formulation"]
 
-#: casadi.conic plugins accepted besides "schur" (options as used by the scaling study)
-PLUGIN_OPTIONS: dict[str, dict] = {
-    "osqp": {"error_on_fail": False, "warm_start_primal": True, "warm_start_dual": True,
-             "osqp": {"verbose": False, "eps_abs": 1e-6, "eps_rel": 1e-6, "polish": True,
-                      "polish_refine_iter": 5, "max_iter": 200000}},
-    "qrqp": {"error_on_fail": False, "print_iter": False, "print_header": False,
-             "print_info": False, "max_iter": 5000},
-    "proxqp": {"error_on_fail": False, "proxqp": {"eps_abs": 1e-9, "max_iter": 10000,
-                                                  "backend": "sparse"}},
-    "qpoases": {"error_on_fail": False, "printLevel": "none", "sparse": True},
-}
-SPARSE_SOLVERS = ("schur", *PLUGIN_OPTIONS)
-
-#: Up to this many states the condensed controller is the default. Measured in one run
-#: (docs/performance.md, "Sparse MPC", ring plus chords): the condensed QP solved by DAQP, what a condensed step
-#: costs whenever the active set changes, takes 0.8 / 6.8 / 88 ms at M = 5 / 10 / 20 against
-#: 0.5 / 0.8 / 1.2 ms for the sparse QP, and the condensed build grows as O(N^2 n^2 m); the
-#: condensed controller keeps the benchmark's results bit for bit (n = 16 and 20).
-CONDENSED_MAX_STATES = 40
-#: ... and up to this horizon (the condensed QP has N m variables and grows as N^2).
-CONDENSED_MAX_HORIZON = 30
+SPARSE_SOLVERS = ("schur",)
+"""The solvers of the sparse formulation (``"auto"`` is ``"schur"``)."""
 
 
 def choose_formulation(n_states: int, N: int, terminal: str = "zero") -> str:
@@ -110,8 +92,13 @@ def choose_formulation(n_states: int, N: int, terminal: str = "zero") -> str:
     Returns
     -------
     str
-        ``"sparse"`` for the terminal "zero" when ``n_states > CONDENSED_MAX_STATES`` or
-        ``N > CONDENSED_MAX_HORIZON``; ``"condensed"`` otherwise.
+        ``"sparse"`` for the terminal "zero" when ``n_states >``
+        :data:`pnsmpc.settings.CONDENSED_MAX_STATES` or ``N >``
+        :data:`pnsmpc.settings.CONDENSED_MAX_HORIZON`; ``"condensed"`` otherwise. Measured
+        (docs/performance.md, "Sparse MPC", ring plus chords): the condensed QP solved by
+        DAQP, what a condensed step costs whenever the active set changes, takes 0.8 / 6.8 /
+        88 ms at M = 5 / 10 / 20 against 0.5 / 0.8 / 1.2 ms for the sparse QP; the condensed
+        controller keeps the benchmark's results bit for bit (n = 16 and 20).
     """
     for name, value in (("n_states", n_states), ("N", N)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
@@ -197,13 +184,9 @@ class SparseMpc:
     Parameters
     ----------
     problem : MpcProblem
-    solver : {"schur", "osqp", "qrqp", "proxqp", "qpoases"}
-        ``"schur"``: :class:`pnsmpc.qp.sparse_box.SparseBoxQp`; otherwise the
-        ``casadi.conic`` plugin of that name.
-    solver_options : dict, optional
-        Overrides of the plugin's options (plugins only).
-    warm_start : bool
-        Start from the previous step's active set (``"schur"``) or primal/dual solution.
+    solver : {"schur", "auto"}
+        The QP solver (:class:`pnsmpc.qp.sparse_box.SparseBoxQp`); any other name is refused
+        with :class:`~pnsmpc.errors.ControllerConfigError`.
     tol : float
         Verification tolerance of an ``"optimal"`` step.
     spec : ControllerSpec, optional
@@ -213,23 +196,19 @@ class SparseMpc:
     ``kkt`` (worst verified residual), ``iterations`` and, when not optimal, ``reason``.
     """
 
-    def __init__(self, problem: MpcProblem, solver: str = "schur", *, solver_options: dict | None = None,
-                 warm_start: bool = True, tol: float = VERIFY_TOL, spec: ControllerSpec | None = None) -> None:
+    def __init__(self, problem: MpcProblem, solver: str = "schur", *, tol: float = VERIFY_TOL,
+                 spec: ControllerSpec | None = None) -> None:
         if not isinstance(problem, MpcProblem):
             raise ModelError(f"problem should be an MpcProblem, not {type(problem).__name__}")
-        key = str(solver).lower()
-        if key not in SPARSE_SOLVERS:
+        if str(solver).lower() not in ("auto", *SPARSE_SOLVERS):
             raise ControllerConfigError(
-                f"sparse solver {solver!r} is not supported; choose one of {list(SPARSE_SOLVERS)}")
-        if key == "schur" and solver_options:
-            raise ControllerConfigError("solver_options apply to the casadi.conic plugins, not to 'schur'")
+                f"solver: expected 'auto' or 'schur' (the sparse formulation's solver), found {solver!r}")
         if problem.q:
             raise ModelError(f"SparseMpc does not take an exogenous input; W has shape {problem.W.shape} "
-                                  f"but should be ({problem.n}, 0)")
+                             f"but should be ({problem.n}, 0)")
         self.problem = pb = problem
         self.spec = spec
-        self.solver_name = key
-        self.warm_start = bool(warm_start)
+        self.solver_name = "schur"
         self.tol = float(tol)
         self._iu, self._ix, self.nz = _layout(pb)
         H, C, lb, ub, self._G_l, self._D_x, self._D_l = _assemble(pb, self._iu, self._ix, self.nz)
@@ -238,29 +217,24 @@ class SparseMpc:
         self._Eb = np.vstack((pb.Eu, -pb.Eu, pb.Ex, -pb.Ex))
         self._eb = np.concatenate((pb.u_upper, -pb.u_lower, pb.x_upper, -pb.x_lower))
         self._soft: SparseSoftQp | None = None
-        self._soft_variables = self.nz + sum(part.size for part in self._soft_layout())
-        if key == "schur":
-            self.qp = SparseBoxQp(H, C, lb, ub, tol=self.tol)
-            self.solver = None
-        else:
-            opts = {**PLUGIN_OPTIONS[key], **(solver_options or {})}
-            self._Hdm, self._Cdm = _to_dm(H), _to_dm(C)
-            self.solver = ca.conic(f"pnsmpc_sparse_{key}", key,
-                                   {"h": self._Hdm.sparsity(), "a": self._Cdm.sparsity()}, opts)
+        self._soft_entries, self._terminal_rows = self._soft_layout()
+        self._dynamics_rows = np.setdiff1d(np.arange(C.shape[0]), self._terminal_rows)
+        self._soft_variables = self.nz + self._soft_entries.size + self._terminal_rows.size
+        self.qp = SparseBoxQp(H, C, lb, ub, tol=self.tol)
         self.reset()
 
     def reset(self) -> None:
         """Forget the warm start, the previous plan and the counts (the soft re-solve keeps
         nothing between steps)."""
-        self._warm: object = None
+        self._warm: tuple = ()
         self._plan: np.ndarray | None = None
         self.status_counts: dict[str, int] = {}
 
     # ------------------------------------------------------------------ solves
-    def _solve_schur(self, g, d):
-        res = self.qp.solve(g, d, warm=self._warm if self.warm_start and self._warm else ())
+    def _solve(self, g, d):
+        res = self.qp.solve(g, d, warm=self._warm)
         ok = res.status == "optimal"
-        self._warm = res.active if ok else None
+        self._warm = res.active if ok else ()
         info = {"kkt": res.kkt, "iterations": res.iterations, "active_bounds": len(res.active)}
         if not ok:
             # "infeasible" only when a certified lower bound of the phase-1 LP (least total bound
@@ -277,42 +251,27 @@ class SparseMpc:
                               f"{info['min_violation']:.2e} ({how})")
         return ok, res.z, info
 
-    def _solve_plugin(self, g, d):
-        args = {"h": self._Hdm, "a": self._Cdm, "g": g, "lbx": self.lb, "ubx": self.ub, "lba": d, "uba": d}
-        if self.warm_start and self._warm is not None:
-            args.update(self._warm)
-        res = self.solver(**args)
-        stats = self.solver.stats()
-        z = np.array(res["x"]).ravel()
-        lam_x, lam_a = np.array(res["lam_x"]).ravel(), np.array(res["lam_a"]).ravel()
-        kkt = box_qp_kkt_residual(self.H, self.C, self.lb, self.ub, z, lam_a, lam_x, g, d) \
-            if np.all(np.isfinite(z)) else float("inf")
-        ok = bool(stats.get("success", False)) and kkt <= self.tol
-        info = {"kkt": kkt, "return_status": str(stats.get("return_status", ""))}
-        for name in ("iter_count", "iter", "n_iter"):
-            if name in stats:
-                info["iterations"] = int(stats[name])
-                break
-        if not ok:
-            info["reason"] = "solver_failed"
-            info["detail"] = f"{self.solver_name}: {info['return_status']}, KKT residual {kkt:.1e}"
-        self._warm = {"x0": res["x"], "lam_x0": res["lam_x"], "lam_a0": res["lam_a"]} if ok else None
-        return ok, z, info
-
     def qp_data(self, x, load) -> tuple[np.ndarray, np.ndarray]:
         """``(g, d)``: the linear term and the right-hand side of the QP at (x0, load)."""
         return self._G_l @ load, self._D_x @ x + self._D_l @ load
 
-    def _solve(self, g, d):
-        return self._solve_schur(g, d) if self.solver is None else self._solve_plugin(g, d)
-
     def soft_qp(self, quadratic: float | None = None) -> SparseSoftQp:
-        """A soft re-solve of this controller's QP: the state bounds and x(N) = xO soft, the
-        input bounds and dynamics hard (:class:`pnsmpc.control.sparse_soft.SparseSoftQp`;
-        ``quadratic``: its c, by default from H). The controller builds its own, with the
-        default c, at the first step that needs it; call it with ``(g, d)`` of :meth:`qp_data`."""
-        soft_entries, terminal_rows = self._soft_layout()
-        return SparseSoftQp(self.H, self.C, self.lb, self.ub, soft_entries, terminal_rows, quadratic=quadratic)
+        """The soft re-solve of this controller's QP (:class:`pnsmpc.qp.soft.SparseSoftQp`):
+        the state bounds and x(N) = xO soft, the input bounds and dynamics hard; ``quadratic``:
+        its c, by default from H. The controller builds its own, with the default c, at the
+        first step that needs it; solve it with :meth:`soft_solve`."""
+        S, T, D = self._soft_entries, self._terminal_rows, self._dynamics_rows
+        G = sp.vstack((sp.identity(self.nz, format="csr")[S], self.C[T]), format="csr")
+        lower = np.concatenate((np.isfinite(self.lb[S]), np.ones(T.size, bool)))
+        upper = np.concatenate((np.isfinite(self.ub[S]), np.ones(T.size, bool)))
+        lb, ub = self.lb.copy(), self.ub.copy()
+        lb[S], ub[S] = -np.inf, np.inf  # the state bounds are soft rows
+        return SparseSoftQp(self.H, G, lower, upper, lb, ub, E=self.C[D], quadratic=quadratic)
+
+    def soft_solve(self, soft: SparseSoftQp, g: np.ndarray, d: np.ndarray):
+        """``soft.solve`` at the QP data (g, d) of :meth:`qp_data`."""
+        S, T, D = self._soft_entries, self._terminal_rows, self._dynamics_rows
+        return soft.solve(g, d[D], np.concatenate((self.lb[S], d[T])), np.concatenate((self.ub[S], d[T])))
 
     def _soft_layout(self) -> tuple[np.ndarray, np.ndarray]:
         """(the bounded state entries of z, the rows of x(N) = xO): what the soft problem relaxes."""
@@ -324,13 +283,13 @@ class SparseMpc:
         terminal_rows = np.arange((pb.N - 1) * pb.n, pb.N * pb.n) if pb.terminal == "zero" else np.arange(0)
         return soft_entries, terminal_rows
 
-    def _soft_solve(self, g, d):
+    def _soft_answer(self, g, d):
         """The soft answer, or None above :data:`pnsmpc.settings.SPARSE_SOFT_MAX_VARIABLES`."""
         if self._soft is None:
             if self._soft_variables > SPARSE_SOFT_MAX_VARIABLES:
                 return None
             self._soft = self.soft_qp()
-        return self._soft.solve(g, d)
+        return self.soft_solve(self._soft, g, d)
 
     # ------------------------------------------------------------------ public API
     def plan(self, x, load) -> tuple[np.ndarray, np.ndarray]:
@@ -338,7 +297,7 @@ class SparseMpc:
         x, load = self._check_inputs(x, load)
         ok, z, info = self._solve(*self.qp_data(x, load))
         if not ok:
-            raise ModelError(f"sparse QP ({self.solver_name}) has no verified solution: {info.get('detail')}")
+            raise ModelError(f"sparse QP has no verified solution: {info.get('detail')}")
         return self._unpack(z, x, load)
 
     def _unpack(self, z, x, load):
@@ -379,15 +338,15 @@ class SparseMpc:
                 info.update(reason="solver_failed", detail="terminal_set_active: the QP optimum leaves X_f")
         soft = None
         if not ok and not terminal_active:
-            soft = self._soft_solve(g, d)  # the soft problem drops X_f: no help when X_f is the trouble
+            soft = self._soft_answer(g, d)  # the soft problem drops X_f: no help when X_f is the trouble
         if ok:
-            status, path, u = "optimal", f"sparse_{self.solver_name}", z[:pb.m].copy()
+            status, path, u = "optimal", "sparse_schur", z[:pb.m].copy()
             self._plan = np.array([z[i:i + pb.m] for i in self._iu])
         elif soft is not None and soft.found:
             status = info["reason"] if info["reason"] in ("infeasible_load", "infeasible") else "solver_failed"
             path, u = "soft_qp", soft.z[:pb.m].copy()
             self._plan = np.array([soft.z[i:i + pb.m] for i in self._iu])
-            info.update(max_slack=soft.max_slack, soft_verified=False, soft_path="clarabel")
+            info.update(max_slack=soft.max_slack, soft_verified=False, soft_path=soft.path)
         else:
             status, path, u = self._fallback(info["reason"], load)
         u = np.clip(u, pb.u_lower, pb.u_upper)
@@ -404,11 +363,3 @@ class SparseMpc:
             u, path = uO, "clipped_equilibrium"
         status = reason if reason in ("infeasible_load", "infeasible") else "solver_failed"
         return status, path, u
-
-
-def _to_dm(M: sp.spmatrix) -> ca.DM:
-    """CasADi DM with exactly the sparsity pattern of a scipy sparse matrix."""
-    M = sp.csc_matrix(M)
-    M.sort_indices()
-    sparsity = ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist())
-    return ca.DM(sparsity, M.data.tolist())

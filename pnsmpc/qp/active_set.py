@@ -25,26 +25,40 @@ import scipy.linalg as sla
 from pnsmpc.qp.parametric import ParametricQp
 from pnsmpc.settings import LAW_CACHE_SIZE, VERIFY_TOL
 
-__all__ = ["ActiveSetMap", "AffineLaw", "LawValue"]
+__all__ = ["ActiveSetMap", "AffineLaw"]
 
 
 @dataclass
 class AffineLaw:
-    """The affine KKT solution of one active set (the cache's key)."""
+    """The affine KKT solution of one active set W.
 
-    Pc: np.ndarray  # rows [z; nu; slack; lam_W] as affine maps of theta1 = (theta, 1)
-    res_bound: float  # max-norm of the law's KKT residual matrix (stationarity/h, equalities)
+    Attributes
+    ----------
+    W : tuple of int
+        The active one-sided rows (the cache's key).
+    Pc : ndarray, shape (nz + ne + r + |W|, nth + 1)
+        Rows ``[z; nu; slack of every row; lam_W]`` as affine maps of theta1 = (theta, 1).
+    res_bound : float
+        Max-norm of the law's KKT residual matrix (stationarity relative to max(1, max|H|),
+        equalities): the residual at theta is at most ``res_bound * max|theta1|``.
+    source, sign : ndarray
+        Constraint (bound j < nz, general row nz + i) and side of each row of W, which place
+        lam_W into CasADi's (lam_x, lam_a).
+    """
 
+    W: tuple[int, ...]
+    Pc: np.ndarray
+    res_bound: float
+    source: np.ndarray
+    sign: np.ndarray
 
-@dataclass
-class LawValue:
-    """A law evaluated at one theta: verified when ``ok``."""
-
-    ok: bool
-    z: np.ndarray
-    nu: np.ndarray  # equality multipliers
-    lam_W: np.ndarray  # multipliers of the rows W (>= 0 at an optimum)
-    worst: float  # max(negative slack or multiplier, KKT residual bound)
+    def multipliers(self, v: np.ndarray, nz: int, ng: int, ne: int) -> tuple[np.ndarray, np.ndarray]:
+        """(lam_x, lam_a) in CasADi's convention from the law's value ``v = Pc @ theta1``."""
+        lam = np.zeros(nz + ng + ne)
+        lam[nz + ng:] = v[nz:nz + ne]
+        if self.W:
+            np.add.at(lam, self.source, self.sign * v[v.shape[0] - len(self.W):])
+        return lam[:nz], lam[nz:]
 
 
 class ActiveSetMap:
@@ -84,7 +98,17 @@ class ActiveSetMap:
 
     def recent(self) -> list[tuple[int, ...]]:
         """Cached active sets, most recently used first."""
-        return [W for W in reversed(self._cache) if self._cache[W] is not None]
+        return [W for W, law in reversed(self._cache.items()) if law is not None]
+
+    def recent_laws(self, count: int) -> list[AffineLaw]:
+        """The ``count`` most recently used laws, most recent first."""
+        out = []
+        for law in reversed(self._cache.values()):
+            if law is not None:
+                out.append(law)
+                if len(out) == count:
+                    break
+        return out
 
     def _build(self, W: tuple[int, ...]) -> AffineLaw | None:
         qp, rows = self.qp, self.qp.rows
@@ -128,18 +152,12 @@ class ActiveSetMap:
         Pc = np.empty((c0 + r + nc - ne, nth + 1))  # [z; nu; slack; lam_W], filled in place
         Pc[:nz], Pc[nz:c0], Pc[c0 + r:] = Mz, sol[nz:c0], sol[c0:]
         rows.slack_map(Mz, out=Pc[c0:c0 + r])
-        return AffineLaw(Pc=Pc, res_bound=float(res_bound))
+        return AffineLaw(W=W, Pc=Pc, res_bound=float(res_bound), source=rows.source[idx], sign=rows.sign[idx])
 
-    def check(self, law: AffineLaw, theta1: np.ndarray, tol: float) -> LawValue:
-        """Evaluate and verify the law at theta1.
-
-        One mat-vec gives z, the slacks of all rows and the multipliers; ok when every
-        slack and inequality multiplier is >= -tol and the KKT residual bound
-        res_bound * max|theta1| (stationarity scaled by max(1, max|H|), equalities) is <= tol.
-        """
+    def evaluate(self, law: AffineLaw, theta1: np.ndarray, theta_max: float) -> tuple[np.ndarray, float]:
+        """The law at theta1: ``(v, worst)``, v = Pc @ theta1 (one mat-vec: z, nu, the slacks
+        of all rows, lam_W) and worst = max(0, the most negative slack or multiplier, the KKT
+        residual bound ``res_bound * theta_max``) with ``theta_max = max|theta1|``. The point
+        is a verified optimum to tol when worst <= tol."""
         v = law.Pc @ theta1
-        nz, c0 = self.qp.nz, self._c0
-        neg = -v[c0:].min(initial=0.0)
-        kkt = law.res_bound * np.abs(theta1).max()
-        worst = max(neg, kkt, 0.0)
-        return LawValue(worst <= tol, v[:nz], v[nz:c0], v[c0 + self.qp.rows.count:], worst)
+        return v, max(-float(v[self._c0:].min(initial=0.0)), law.res_bound * theta_max, 0.0)

@@ -1,13 +1,14 @@
-"""``casadi.conic`` solvers for a :class:`~pnsmpc.qp.parametric.ParametricQp`, created once,
+"""DAQP (``casadi.conic``) for a :class:`~pnsmpc.qp.parametric.ParametricQp`, created once,
 updated per call.
 
 Only the row bounds and the linear term g = F theta + f change per call; H and the
-constraint matrix [A; Aeq] are passed as precomputed ``DM`` constants. qpOASES keeps its
-working set between calls (CasADi hot-starts it); the previous primal and dual solutions
-are passed as ``x0`` / ``lam_x0`` / ``lam_a0`` warm starts to all. :meth:`ConicBackend.reset`
-forgets both (a fresh instance for qpOASES).
+constraint matrix [A; Aeq] are passed as precomputed ``DM`` constants, and the previous
+primal and dual solutions as ``x0`` / ``lam_x0`` / ``lam_a0`` warm starts.
+:meth:`ConicBackend.reset` forgets them.
 
-HiGHS is refused: CasADi's HiGHS plugin has returned wrong solutions on MPC QPs.
+DAQP (a dual active-set method in C) is the one QP solver of the condensed formulation:
+the fastest exact plugin measured (``python -m benchmarks.solvers`` compares it with
+qpOASES, OSQP, PROXQP and HPIPM). Any other name is refused by :func:`check_solver_name`.
 """
 
 from __future__ import annotations
@@ -18,41 +19,35 @@ import casadi as ca
 import numpy as np
 
 from pnsmpc.errors import ControllerConfigError
-from pnsmpc.io.native import native_stdout_silenced
 from pnsmpc.qp.parametric import ParametricQp
-from pnsmpc.settings import ACTIVE_MULTIPLIER_TOL, ACTIVE_SLACK_TOL, PLUGIN_OPTIONS, TIGHT_SLACK_TOL
+from pnsmpc.settings import ACTIVE_MULTIPLIER_TOL, ACTIVE_SLACK_TOL, TIGHT_SLACK_TOL
 
-__all__ = ["ConicBackend", "ConicResult", "REFUSED", "SOLVER_OPTIONS", "active_rows",
-           "check_solver_name", "dense_dm", "tight_rows"]
+__all__ = ["QP_SOLVER", "ConicBackend", "ConicResult", "active_rows", "check_solver_name", "dense_dm",
+           "tight_rows"]
 
-#: the accepted plugins and their options (:data:`pnsmpc.settings.PLUGIN_OPTIONS`)
-SOLVER_OPTIONS = PLUGIN_OPTIONS
-REFUSED = {"highs": "CasADi's HiGHS plugin has returned wrong solutions on MPC QPs"}
+QP_SOLVER = "daqp"
+"""The ``casadi.conic`` plugin of the condensed QP."""
 
 
 def check_solver_name(name: str) -> str:
-    """The plugin name in lower case; :class:`ControllerConfigError` if refused or unknown."""
+    """``"daqp"`` for ``"auto"`` or ``"daqp"`` (any case); :class:`ControllerConfigError` otherwise."""
     key = str(name).lower()
-    if key in REFUSED:
-        raise ControllerConfigError(f"solver {name!r} is refused: {REFUSED[key]}")
-    if key not in SOLVER_OPTIONS:
+    if key not in ("auto", QP_SOLVER):
         raise ControllerConfigError(
-            f"solver {name!r} is not supported; choose one of {sorted(SOLVER_OPTIONS)}")
-    return key
+            f"solver: expected 'auto' or {QP_SOLVER!r} (the condensed QP's solver), found {name!r}; "
+            "other casadi.conic plugins are compared in benchmarks/solvers.py")
+    return QP_SOLVER
 
 
 @dataclass
 class ConicResult:
-    """One plugin call: the plugin's word (``success``, ``status``) and its raw answer."""
+    """One DAQP call: its word (``success``, ``status``) and its raw answer."""
 
     success: bool
     status: str
     z: np.ndarray | None
     lam_x: np.ndarray | None
     lam_a: np.ndarray | None
-
-    def __iter__(self):  # (success, status, z, lam_x, lam_a), as the tuple it replaces
-        return iter((self.success, self.status, self.z, self.lam_x, self.lam_a))
 
 
 def dense_dm(*blocks: np.ndarray, block_bytes: int = 2**23) -> ca.DM:
@@ -70,72 +65,43 @@ def dense_dm(*blocks: np.ndarray, block_bytes: int = 2**23) -> ca.DM:
 
 
 class ConicBackend:
-    """One ``casadi.conic`` instance for ``qp``."""
+    """One DAQP instance (``casadi.conic``) for ``qp``."""
 
-    def __init__(self, qp: ParametricQp, name: str, options: dict | None = None) -> None:
-        self.name = check_solver_name(name)
+    def __init__(self, qp: ParametricQp) -> None:
         self.qp = qp
-        opts = dict(SOLVER_OPTIONS[self.name])
-        opts.update(options or {})
         nz, nrow = qp.nz, qp.ng + qp.ne
-        if self.name == "hpipm":  # one stage holding all variables (dense QP)
-            opts.update({"N": 0, "nx": [nz], "nu": [0], "ng": [nrow]})
         self._H = dense_dm(qp.H)
         self._A = dense_dm(qp.A, qp.Aeq) if nrow else ca.DM(0, nz)
-        self._make_solver = lambda: ca.conic(f"pnsmpc_{self.name}", self.name,
-                                             {"h": ca.Sparsity.dense(nz, nz),
-                                              "a": ca.Sparsity.dense(self._A.shape[0], nz)}, opts)
-        self._build()
+        self.solver = ca.conic("pnsmpc_daqp", QP_SOLVER, {"h": ca.Sparsity.dense(nz, nz),
+                                                          "a": ca.Sparsity.dense(self._A.shape[0], nz)},
+                               {"error_on_fail": False})
         self._lbx = ca.DM(qp.lbz)
         self._ubx = ca.DM(qp.ubz)
         self._warm: dict | None = None
-        self._used = False  # called since the last (re)build
-
-    def _build(self) -> None:
-        with native_stdout_silenced():  # qpOASES prints its banner at construction
-            self.solver = self._make_solver()
 
     def reset(self) -> None:
-        """Forget the warm start (and qpOASES's working set: a fresh instance)."""
+        """Forget the warm start."""
         self._warm = None
-        if self.name == "qpoases" and self._used:
-            self._build()
-        self._used = False
 
     def solve(self, theta: np.ndarray) -> ConicResult:
-        """Call the plugin at ``theta`` (never raises on a solver failure)."""
+        """Call DAQP at ``theta`` (never raises on a solver failure)."""
         lo, up = self.qp.row_bounds(theta)
         args = {"h": self._H, "a": self._A, "g": self.qp.gradient(theta), "lbx": self._lbx,
                 "ubx": self._ubx, "lba": lo, "uba": up}
         if self._warm is not None:
             args.update(self._warm)
-        self._used = True
         try:
-            if self.name == "qpoases":  # it prints errors to stdout whatever printLevel says
-                with native_stdout_silenced():
-                    res = self.solver(**args)
-            else:
-                res = self.solver(**args)
+            res = self.solver(**args)
         except RuntimeError as exc:  # error_on_fail is off, but be safe
             self._warm = None
             return ConicResult(False, f"exception: {exc}", None, None, None)
         stats = self.solver.stats()
-        success = bool(stats.get("success", False))
         z = np.array(res["x"]).ravel()
         lam_x = np.array(res["lam_x"]).ravel()
         lam_a = np.array(res["lam_a"]).ravel()
-        if not (np.all(np.isfinite(z)) and np.all(np.isfinite(lam_x))
-                and np.all(np.isfinite(lam_a))):
-            success = False
-        if success:
-            self._warm = {"x0": res["x"], "lam_x0": res["lam_x"], "lam_a0": res["lam_a"]}
-        else:
-            self._warm = None
-            if self.name == "qpoases":
-                # qpOASES keeps its hot-start state inside the CasADi function; after a
-                # failure every later call fails ("Unable to perform homotopy as previous
-                # QP is not solved"), so start from a fresh instance.
-                self._build()
+        success = bool(stats.get("success", False)) and bool(
+            np.all(np.isfinite(z)) and np.all(np.isfinite(lam_x)) and np.all(np.isfinite(lam_a)))
+        self._warm = {"x0": res["x"], "lam_x0": res["lam_x"], "lam_a0": res["lam_a"]} if success else None
         return ConicResult(success, str(stats.get("return_status", "")), z, lam_x, lam_a)
 
 

@@ -1,30 +1,33 @@
-"""Soft-constrained re-solve of a :class:`~pnsmpc.qp.parametric.ParametricQp` without a
-(verified) solution.
+"""Exact-penalty soft re-solve of a QP without a (verified) solution.
 
-The general rows and the equalities are relaxed with nonnegative slacks v_s priced by an
-exact penalty ``rho * sum(v_s) + c/2 * |v_s|^2`` (the quadratic part has zero slope at
-v_s = 0, so for rho above the largest multiplier the soft problem still has the solution
-of the QP whenever the QP is feasible; it makes the soft problem strictly convex); the
-simple bounds stay hard, so the soft problem is always feasible (when the bounds are)
-and its z always within them. For the MPC: the input bounds stay hard, the state rows
-and x(N) = xO are soft; for the ellipsoidal terminal the ellipsoid is dropped (its cost S
-is kept).
+The soft problem of a QP with hard equalities ``E z = e``, rows ``lo <= G z <= hi`` and
+bounds ``lb <= z <= ub`` relaxes the rows with one nonnegative slack each (shared by the
+row's two sides)::
 
-The soft problem is itself a ParametricQp in v = (z, s, t) (s: one slack per general
-row, shared by its two sides; t: one per equality). Method ``"auto"`` solves it by DAQP's own
-soft rows (:class:`~pnsmpc.qp.soft_daqp.DaqpSoftSolver`: the hard QP's rows priced by the same
-penalty, solved in C, the answer mapped to v and KKT-verified on the soft QP). When that
-answer does not verify, :class:`~pnsmpc.qp.soft_dual.SoftDualSolver` (a dual active-set
-method in numpy that keeps the zero slacks out of its working set) starts from its active
-set. Method ``"dual"`` is that solver alone, warm-started from the most similar of the last
-:data:`pnsmpc.settings.SOFT_WARM_SETS` answers (the one whose rows violated at the
-unconstrained optimum overlap most), DAQP's CasADi plugin first when none is similar enough.
-When these fail (or with method ``"layer"``) a :class:`~pnsmpc.qp.verified.VerifiedQpSolver`
-(cached affine laws, CasADi's DAQP plugin on v, KKT verification) solves it, so a soft answer
-is verified like any other. Above :data:`pnsmpc.settings.SOFT_VERIFIED_MAX_VARIABLES` soft
-variables, or when all fail, Clarabel solves it instead (interior point, to its tolerance).
-The phase-1 LP (least total slack) that certifies infeasibility is solved by Clarabel
-(smaller of its primal and dual objectives).
+    min  1/2 z'H z + g'z + sum_i (rho s_i + c/2 s_i^2)
+    s.t. E z = e,   lo - s <= G z <= hi + s,   s >= 0,   lb <= z <= ub
+
+The quadratic part has zero slope at s = 0, so for rho above the largest multiplier the soft
+problem has the solution of the QP whenever the QP is feasible (an exact penalty); it makes
+the soft problem strictly convex in s. The bounds and E stay hard, so it is feasible
+whenever they are, and its z keeps them. For the MPC the input bounds (and, in the sparse
+formulation, the dynamics) stay hard; the state bounds and x(N) = xO are soft; for the
+ellipsoidal terminal the ellipsoid is dropped (its cost S is kept).
+
+Two solvers of that one problem:
+
+* DAQP's own soft rows (:class:`~pnsmpc.qp.soft_daqp.DaqpSoftSolver`), for a
+  :class:`~pnsmpc.qp.parametric.ParametricQp` (the condensed MPC) with H positive definite
+  and at most :data:`pnsmpc.settings.SOFT_VERIFIED_MAX_VARIABLES` soft variables: its answer
+  is KKT-verified on :func:`soften`, the soft QP as a ParametricQp in v = (z, s, t);
+* Clarabel (:class:`SparseSoftQp`, sparse matrices, interior point): the fallback of the
+  condensed QP and the soft re-solve of the sparse formulation. To Clarabel's tolerance,
+  not KKT-verified; its point is accepted only when it keeps the hard constraints (E z = e
+  and the bounds) to :data:`pnsmpc.settings.VERIFY_TOL`.
+
+Infeasibility of the QP is certified by the phase-1 LP (least total slack over the same
+rows, :meth:`SoftQp.min_violation`): first by weak duality from the verified soft answer's
+multipliers, else by Clarabel on the LP (smaller of its primal and dual objectives).
 """
 
 from __future__ import annotations
@@ -36,35 +39,31 @@ import numpy as np
 import scipy.sparse as sp
 
 from pnsmpc.errors import ModelError
-from pnsmpc.qp.clarabel_solver import clarabel_settings, clarabel_solve
+from pnsmpc.qp.clarabel_solver import clarabel_settings
 from pnsmpc.qp.parametric import ParametricQp
 from pnsmpc.qp.soft_daqp import DaqpSoftSolver
-from pnsmpc.qp.soft_dual import SoftDualSolver
 from pnsmpc.qp.solution import QpSolution
-from pnsmpc.qp.verified import VerifiedQpSolver
 from pnsmpc.settings import (
     SOFT_CLARABEL_TOL,
-    SOFT_DUAL_MAX_ROWS,
     SOFT_PENALTY,
-    SOFT_QP_SOLVER,
     SOFT_QUADRATIC,
     SOFT_VERIFIED_MAX_VARIABLES,
-    SOFT_WARM_SETS,
-    SOFT_WARM_SIMILARITY,
     VERIFY_TOL,
 )
 
-__all__ = ["SOFT_METHODS", "SoftQp", "SoftSolution", "soften"]
-
-SOFT_METHODS = ("auto", "dual", "layer", "clarabel")
+__all__ = ["SoftQp", "SoftSolution", "SparseSoftQp", "soft_quadratic", "soften"]
 
 
-def soften(qp: ParametricQp, rho: float, quadratic: float = 0.0, *, keep_cost: bool = True) -> ParametricQp:
-    """The exact-penalty soft version of ``qp`` in v = (z, s, t) (see the module docstring).
+def soft_quadratic(H) -> float:
+    """c of the slacks' c/2 |s|^2: :data:`pnsmpc.settings.SOFT_QUADRATIC` * max(1, max|H|)."""
+    return SOFT_QUADRATIC * max(1.0, float(abs(H).max()))
 
-    One slack s_i per general row (shared by its two sides), one t_j per equality.
-    ``quadratic`` is c of the slacks' c/2 |(s, t)|^2; ``keep_cost=False`` gives the phase-1
-    LP min 1's + 1't over the same rows (rho and quadratic ignored).
+
+def soften(qp: ParametricQp, rho: float, quadratic: float) -> ParametricQp:
+    """The soft version of ``qp`` as a ParametricQp in v = (z, s, t) (the module's problem).
+
+    One slack s_i per general row (shared by its two sides), one t_j per equality;
+    ``quadratic`` is c of the slacks' c/2 |(s, t)|^2.
     """
     rows, nz, ng, ne = qp.rows, qp.nz, qp.ng, qp.ne
     nb = rows.n_bound
@@ -72,10 +71,9 @@ def soften(qp: ParametricQp, rho: float, quadratic: float = 0.0, *, keep_cost: b
     nv = nz + ng + ne
     H = np.zeros((nv, nv))
     F = np.zeros((nv, qp.nth))
-    f = np.concatenate((np.zeros(nz), np.full(ng + ne, float(rho) if keep_cost else 1.0)))
-    if keep_cost:
-        H[:nz, :nz], F[:nz], f[:nz] = qp.H, qp.F, qp.f
-        H[nz:, nz:] = float(quadratic) * np.eye(ng + ne)
+    f = np.concatenate((qp.f, np.full(ng + ne, float(rho))))
+    H[:nz, :nz], F[:nz] = qp.H, qp.F
+    H[nz:, nz:] = float(quadratic) * np.eye(ng + ne)
     A = np.zeros((nr + 2 * ne, nv))
     A[:nr, :nz] = rows.Ain[nb:]
     A[np.arange(nr), rows.source[nb:]] = -1.0  # source nz + i: the slack of general row i
@@ -91,19 +89,144 @@ def soften(qp: ParametricQp, rho: float, quadratic: float = 0.0, *, keep_cost: b
 
 @dataclass
 class SoftSolution:
-    """Answer of :meth:`SoftQp.solve`: ``z`` (within the bounds) when ``found``."""
+    """Answer of a soft re-solve: ``z`` (within the hard bounds) when ``found``.
+
+    Attributes
+    ----------
+    found : bool
+    z : ndarray or None
+    max_slack : float
+        The largest slack (0 when the QP's own constraints hold).
+    verified : bool
+        KKT-verified (DAQP's soft rows), else Clarabel's interior point.
+    kkt : float
+        Worst verified residual (inf when not verified).
+    lam_rows : ndarray or None
+        Multipliers (>= 0) of the soft rows of :func:`soften`, when verified.
+    solution : QpSolution or None
+        The verified answer in v = (z, s, t), when verified.
+    """
 
     found: bool
     z: np.ndarray | None
     max_slack: float
-    verified: bool  # KKT-verified by the QP layer (else Clarabel's interior point)
+    verified: bool
     kkt: float = np.inf
-    lam_rows: np.ndarray | None = None  # multipliers (>= 0) of the soft rows, when verified
-    solution: QpSolution | None = None  # the verified layer's answer in v = (z, s, t)
+    lam_rows: np.ndarray | None = None
+    solution: QpSolution | None = None
+
+    @property
+    def path(self) -> str:
+        """``"daqp_soft"`` (verified) or ``"clarabel"``."""
+        return "daqp_soft" if self.verified else "clarabel"
+
+
+_NOT_FOUND = SoftSolution(False, None, np.inf, False)
+
+
+def _select(idx: np.ndarray, n: int) -> sp.csr_matrix:
+    """Rows e_k' (k in ``idx``) of the n x n identity."""
+    return sp.csr_matrix((np.ones(idx.size), (np.arange(idx.size), idx)), shape=(idx.size, n))
+
+
+class SparseSoftQp:
+    """The module's soft problem in sparse matrices, solved by Clarabel.
+
+    Parameters
+    ----------
+    H : sparse or dense array, shape (nz, nz)
+        Positive semidefinite.
+    G : sparse or dense array, shape (ns, nz)
+        The soft rows.
+    lower, upper : ndarray of bool, shape (ns,)
+        Which sides of the soft rows exist (their values are given to :meth:`solve`).
+    lb, ub : ndarray, shape (nz,)
+        The hard bounds (+-inf: none).
+    E : sparse or dense array, shape (ne, nz), optional
+        The hard equalities (none by default).
+    rho : float
+        Exact penalty (:data:`pnsmpc.settings.SOFT_PENALTY`).
+    quadratic : float, optional
+        c; default :func:`soft_quadratic` of H.
+    phase1 : bool
+        The phase-1 LP instead: ``min sum(s)`` over the same constraints (H, g, rho and c
+        not used).
+    """
+
+    def __init__(self, H, G, lower, upper, lb, ub, E=None, *, rho: float = SOFT_PENALTY,
+                 quadratic: float | None = None, phase1: bool = False) -> None:
+        H, G = sp.csr_matrix(H), sp.csr_matrix(G)
+        nz, ns = H.shape[0], G.shape[0]
+        E = sp.csr_matrix((0, nz)) if E is None else sp.csr_matrix(E)
+        if G.shape[1] != nz or E.shape[1] != nz:
+            raise ModelError(f"G has shape {G.shape} and E {E.shape}: expected ({ns}, {nz}) and (ne, {nz})")
+        lb, ub = np.asarray(lb, dtype=float), np.asarray(ub, dtype=float)
+        self.nz, self.ns, self.phase1 = nz, ns, bool(phase1)
+        self.rho = float(rho)
+        self.c = soft_quadratic(H) if quadratic is None else float(quadratic)
+        self._lower, self._upper = np.flatnonzero(lower), np.flatnonzero(upper)
+        up, lo = np.flatnonzero(np.isfinite(ub)), np.flatnonzero(np.isfinite(lb))
+        eye_s = sp.identity(ns, format="csr")
+        blocks = [
+            [E, sp.csr_matrix((E.shape[0], ns))],                       # E z = e (zero cone)
+            [G[self._upper], -eye_s[self._upper]],                      # G z - s <= hi
+            [-G[self._lower], -eye_s[self._lower]],                     # -G z - s <= -lo
+            [sp.csr_matrix((ns, nz)), -eye_s],                          # s >= 0
+            [_select(up, nz), sp.csr_matrix((up.size, ns))],        # z <= ub
+            [-_select(lo, nz), sp.csr_matrix((lo.size, ns))],       # -z <= -lb
+        ]
+        self._A = sp.vstack([sp.hstack(row, format="csr") for row in blocks], format="csc")
+        P = sp.csr_matrix((nz + ns, nz + ns)) if self.phase1 else \
+            sp.block_diag((H, self.c * eye_s), format="csc")
+        self._P = sp.triu(P, format="csc")
+        self._cones = [clarabel.ZeroConeT(E.shape[0]), clarabel.NonnegativeConeT(self._A.shape[0] - E.shape[0])]
+        self._b_fixed = np.concatenate((np.zeros(ns), ub[up], -lb[lo]))
+        self._E, self._lb, self._ub = E, lb, ub
+        self._settings = clarabel_settings(tol=SOFT_CLARABEL_TOL)
+
+    def _solve(self, g, e, lo, hi):
+        """Clarabel's solution object at (g, e, lo, hi), from a fresh setup."""
+        b = np.concatenate((e, hi[self._upper], -lo[self._lower], self._b_fixed))
+        q = np.concatenate((np.zeros(self.nz), np.ones(self.ns))) if self.phase1 else \
+            np.concatenate((g, np.full(self.ns, self.rho)))
+        return clarabel.DefaultSolver(self._P, q, self._A, b, self._cones, self._settings).solve()
+
+    def solve(self, g: np.ndarray, e: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> SoftSolution:
+        """The soft optimum for the linear term g, equalities e and row sides (lo, hi): z
+        (its bounds' round-off clipped) and max_slack. Not KKT-verified; found only when
+        Clarabel says ``Solved`` and the point keeps the hard constraints (:meth:`hard_ok`)."""
+        res = self._solve(g, e, lo, hi)
+        v = np.array(res.x)
+        if res.status != clarabel.SolverStatus.Solved or not np.all(np.isfinite(v)) or not self.hard_ok(v, e):
+            return _NOT_FOUND
+        z = np.clip(v[:self.nz], self._lb, self._ub)
+        return SoftSolution(True, z, float(v[self.nz:].max(initial=0.0)), False)
+
+    def min_violation(self, e: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+        """The phase-1 LP's optimum (``phase1=True``): the smaller of Clarabel's primal and
+        dual objectives (the dual one bounds the least total slack from below); inf when it
+        could not be solved."""
+        res = self._solve(None, e, lo, hi)
+        if res.status not in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
+            return np.inf
+        return float(min(res.obj_val, getattr(res, "obj_val_dual", res.obj_val)))
+
+    def hard_ok(self, v: np.ndarray, e: np.ndarray) -> bool:
+        """The point (z first) keeps E z = e to VERIFY_TOL * max(1, max|e|) and the bounds to
+        VERIFY_TOL (Clarabel's points: 1e-14 at 100 areas)."""
+        z = v[:self.nz]
+        eq = float(np.abs(self._E @ z - e).max(initial=0.0))
+        out = max(float(np.max(z - self._ub, initial=0.0)), float(np.max(self._lb - z, initial=0.0)))
+        return eq <= VERIFY_TOL * max(1.0, float(np.abs(e).max(initial=0.0))) and out <= VERIFY_TOL
 
 
 class SoftQp:
-    """The soft re-solve and the phase-1 LP of ``qp``.
+    """The soft re-solve and the phase-1 LP of a :class:`ParametricQp` (the condensed MPC).
+
+    The general rows and the equalities are soft, the bounds hard. Solved by DAQP's soft
+    rows (KKT-verified) when H is positive definite and the soft QP has at most
+    :data:`pnsmpc.settings.SOFT_VERIFIED_MAX_VARIABLES` variables, else (or when DAQP's
+    answer does not verify) by Clarabel (:class:`SparseSoftQp`).
 
     Parameters
     ----------
@@ -112,148 +235,52 @@ class SoftQp:
         Exact penalty (:data:`pnsmpc.settings.SOFT_PENALTY`).
     tol : float
         Verification tolerance.
-    method : {"auto", "dual", "layer", "clarabel"}
-        ``"auto"``: DAQP's soft rows (H positive definite), the soft dual active-set solver
-        from its active set when its answer does not verify (up to
-        :data:`pnsmpc.settings.SOFT_DUAL_MAX_ROWS` one-sided rows), then the verified layer;
-        ``"dual"``: the soft dual active-set solver with its own warm starts, then the
-        verified layer; ``"layer"``: the verified layer only. All up to
-        :data:`pnsmpc.settings.SOFT_VERIFIED_MAX_VARIABLES` soft variables, Clarabel above
-        or when they fail; ``"clarabel"``: Clarabel only. See the module docstring.
     """
 
-    def __init__(self, qp: ParametricQp, rho: float = SOFT_PENALTY, tol: float = VERIFY_TOL,
-                 method: str = "auto") -> None:
-        if method not in SOFT_METHODS:
-            raise ModelError(f"method is {method!r} but should be one of {SOFT_METHODS}")
+    def __init__(self, qp: ParametricQp, rho: float = SOFT_PENALTY, tol: float = VERIFY_TOL) -> None:
         self.qp = qp
         self.rho = float(rho)
         self.tol = float(tol)
-        self.quadratic = SOFT_QUADRATIC * max(1.0, float(np.abs(qp.H).max(initial=0.0)))
-        self.soft = soften(qp, self.rho, self.quadratic)
-        self.phase1 = soften(qp, 1.0, keep_cost=False)
-        self._use_layer = method != "clarabel" and self.soft.nz <= SOFT_VERIFIED_MAX_VARIABLES
-        self._daqp = None
-        if method == "auto" and self._use_layer:
+        self.quadratic = soft_quadratic(qp.H)
+        self.soft: ParametricQp | None = None  # soften(qp): what DAQP's answers are verified on
+        self._daqp: DaqpSoftSolver | None = None
+        if qp.nz + qp.ng + qp.ne <= SOFT_VERIFIED_MAX_VARIABLES:
+            self.soft = soften(qp, self.rho, self.quadratic)
             try:
                 self._daqp = DaqpSoftSolver(qp, self.soft, self.rho, self.quadratic, tol=tol)
-            except ModelError:  # H not positive definite: the verified layer alone
+            except ModelError:  # H not positive definite: Clarabel alone
                 self._daqp = None
-        dual_rows = qp.rows.count + 2 * qp.ne  # the one-sided rows of SoftDualSolver
-        self._use_dual = (self._use_layer and dual_rows <= SOFT_DUAL_MAX_ROWS
-                          and (method == "dual" or self._daqp is not None))
-        self._dual: SoftDualSolver | None = None  # "auto": built on first need (2-3 ms on scenario 2)
-        if method == "dual":
-            self._dual_solver()
-        self._verified: VerifiedQpSolver | None = None  # built on first need
-        self._warm: list[tuple[np.ndarray, tuple]] = []  # (rows violated at the start, (W, free)), newest first
-        self._clarabel: dict = {}
+        self._clarabel: dict[bool, SparseSoftQp] = {}  # phase1 -> solver, built on first need
 
-    def reset(self) -> None:
-        """Forget the cached laws and warm starts."""
-        if self._verified is not None:
-            self._verified.reset()
-        self._warm.clear()
-
-    def _dual_solver(self) -> SoftDualSolver | None:
-        """The soft dual active-set solver, built on first need; None without one."""
-        if self._dual is None and self._use_dual:
-            try:
-                self._dual = SoftDualSolver(self.qp, self.soft, self.rho, self.quadratic, tol=self.tol)
-            except ModelError:  # H not positive definite
-                self._use_dual = False
-        return self._dual
-
-    def _layer(self) -> VerifiedQpSolver:
-        if self._verified is None:
-            self._verified = VerifiedQpSolver(self.soft, SOFT_QP_SOLVER, tol=self.tol, polish_first=False)
-        return self._verified
-
-    def _dual_solve(self, theta: np.ndarray) -> QpSolution:
-        """The dual active-set solver from the most similar earlier answer; without one (a
-        cold start costs it 30-180 steps on scenario 2) the verified layer (DAQP) first, whose
-        active set then starts the dual solver (see the module docstring)."""
-        pattern = self._dual.start_violations(theta)
-        warm, best = None, -1.0
-        if self._warm:
-            others = np.array([other for other, _ in self._warm])
-            union = np.count_nonzero(others | pattern, axis=1)
-            score = np.count_nonzero(others & pattern, axis=1) / np.maximum(union, 1)
-            score[union == 0] = 1.0
-            n = int(np.argmax(score))  # the newest of the most similar
-            warm, best = self._warm[n][1], float(score[n])
-        layer = None  # the dual solver exists only with the verified layer (see __init__)
-        if best < SOFT_WARM_SIMILARITY:  # a dissimilar working set costs more steps than a cold start
-            layer = self._layer().solve(theta)
-            warm = self._dual.working_set_of(layer) if layer.found else None
-        sol = self._dual.solve(theta, warm)
-        if sol.found:
-            self._warm.insert(0, (pattern, sol.extras["working_set"]))
-            del self._warm[SOFT_WARM_SETS:]
-            return sol
-        if layer is None:  # warm-started and failed: the verified layer, as without the dual solver
-            layer = self._layer().solve(theta)
-        return layer if layer.found else sol
-
-    def _clarabel_solve(self, which: int, theta: np.ndarray):
-        """Clarabel on the soft problem (0) or the phase-1 LP (1); its solution object."""
-        p = (self.soft, self.phase1)[which]
-        if which not in self._clarabel:
-            rows = p.rows  # bounds as one-sided rows: Ain v <= b0 + bth theta
-            P = sp.csc_matrix(np.triu(p.H))
-            A = sp.csc_matrix(rows.Ain)
-            cones = [clarabel.NonnegativeConeT(rows.count)]
-            settings = clarabel_settings(tol=SOFT_CLARABEL_TOL)
-            solver = clarabel.DefaultSolver(P, p.f, A, rows.b0, cones, settings)
-            self._clarabel[which] = (solver, P, A, cones, settings)
-        solver, P, A, cones, settings = self._clarabel[which]
-        b = p.rows.b0 + p.rows.bth @ theta
-        return clarabel_solve(solver, P, p.gradient(theta), A, b, cones, settings)
-
-    def _daqp_solve(self, theta: np.ndarray) -> QpSolution:
-        """DAQP's soft rows; when the answer does not verify, the dual solver from its active
-        set, then the verified layer."""
-        sol = self._daqp.solve(theta)
-        if sol.found:
-            return sol
-        dual = self._dual_solver()
-        if dual is not None:
-            warm = dual.working_set_of(sol) if sol.z is not None else None
-            refined = dual.solve(theta, warm)
-            if refined.found:
-                return refined
-        layer = self._layer().solve(theta)
-        return layer if layer.found else sol
+    def _sparse(self, phase1: bool) -> SparseSoftQp:
+        if phase1 not in self._clarabel:
+            qp = self.qp
+            lo, hi = qp.row_bounds(np.zeros(qp.nth))  # which sides exist does not depend on theta
+            self._clarabel[phase1] = SparseSoftQp(qp.H, np.vstack((qp.A, qp.Aeq)), np.isfinite(lo),
+                                                  np.isfinite(hi), qp.lbz, qp.ubz, rho=self.rho,
+                                                  quadratic=self.quadratic, phase1=phase1)
+        return self._clarabel[phase1]
 
     def solve(self, theta: np.ndarray) -> SoftSolution:
         """The soft problem at theta: verified when possible, else Clarabel's point."""
-        nz = self.qp.nz
         if self._daqp is not None:
-            sol = self._daqp_solve(theta)
-        elif self._dual is not None:
-            sol = self._dual_solve(theta)
-        else:
-            sol = self._layer().solve(theta) if self._use_layer else None
-        if sol is not None and sol.found:
-            z = np.clip(sol.z[:nz], self.qp.lbz, self.qp.ubz)
-            return SoftSolution(True, z, float(sol.z[nz:].max(initial=0.0)), True, sol.kkt,
-                                np.maximum(sol.lam_a, 0.0), sol)
-        res = self._clarabel_solve(0, theta)
-        x = np.array(res.x)
-        if res.status != clarabel.SolverStatus.Solved or not np.all(np.isfinite(x)):
-            return SoftSolution(False, None, np.inf, False)
-        z = np.clip(x[:nz], self.qp.lbz, self.qp.ubz)  # remove round-off outside the hard bounds
-        return SoftSolution(True, z, float(x[nz:].max(initial=0.0)), False)
+            sol = self._daqp.solve(theta)
+            if sol.found:
+                nz = self.qp.nz
+                z = np.clip(sol.z[:nz], self.qp.lbz, self.qp.ubz)
+                return SoftSolution(True, z, float(sol.z[nz:].max(initial=0.0)), True, sol.kkt,
+                                    np.maximum(sol.lam_a, 0.0), sol)
+        return self._sparse(False).solve(self.qp.gradient(theta), np.zeros(0), *self.qp.row_bounds(theta))
 
     def violation_bound(self, theta: np.ndarray, lam_rows: np.ndarray) -> float:
         """A certified lower bound of the least total slack at theta, from row weights.
 
-        Weak duality of the phase-1 LP: for weights y >= 0 of the soft rows whose sum over
-        the rows sharing one slack is <= 1 (the two sides of a general row, of an equality),
-        every z within the bounds needs total slack >= min over the bounds of
-        y'(A z - b(theta)), which is separable in z. ``lam_rows`` (the soft QP's
-        multipliers, about rho times the LP's dual) are scaled to such weights. -inf when an
-        unbounded z makes the bound useless.
+        Weak duality of the phase-1 LP: for weights y >= 0 of the soft rows of
+        :func:`soften` whose sum over the rows sharing one slack is <= 1 (the two sides of a
+        general row, of an equality), every z within the bounds needs total slack >= min over
+        the bounds of y'(A z - b(theta)), which is separable in z. ``lam_rows`` (the soft
+        QP's multipliers, about rho times the LP's dual) are scaled to such weights. -inf when
+        an unbounded z makes the bound useless.
         """
         qp, soft = self.qp, self.soft
         y = np.maximum(np.asarray(lam_rows, dtype=float), 0.0)
@@ -277,14 +304,10 @@ class SoftQp:
         be solved. With a verified ``soft`` solution, first the bound of
         :meth:`violation_bound` from its multipliers: when it exceeds the tolerance it is
         returned (a certified lower bound, which is all the infeasibility test needs);
-        otherwise the smaller of Clarabel's primal and dual objectives (the dual one bounds
-        the optimum from below).
+        otherwise the LP by Clarabel (:meth:`SparseSoftQp.min_violation`).
         """
         if soft is not None and soft.lam_rows is not None:
             bound = self.violation_bound(theta, soft.lam_rows)
             if bound > self.tol:
                 return bound
-        res = self._clarabel_solve(1, theta)
-        if res.status not in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
-            return np.inf
-        return float(min(res.obj_val, getattr(res, "obj_val_dual", res.obj_val)))
+        return self._sparse(True).min_violation(np.zeros(0), *self.qp.row_bounds(theta))

@@ -3,21 +3,21 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
-__all__ = ["QP_PATHS", "QP_STATUSES", "QpSolution"]
+__all__ = ["QpPath", "QpSolution", "QpStatus"]
 
-QP_STATUSES = ("optimal", "infeasible", "solver_failed")
-"""``"optimal"``: KKT-verified to the tolerance; ``"infeasible"``: the plugin says so;
+QpStatus = Literal["optimal", "infeasible", "solver_failed"]
+"""``"optimal"``: KKT-verified to the tolerance; ``"infeasible"``: the solver says so;
 ``"solver_failed"``: no verified answer."""
 
-QP_PATHS = ("active_set_map", "qp", "qp_unpolished", "daqp_soft", "dual_active_set")
-"""``"active_set_map"``: a cached affine law; ``"qp"``: the plugin's active set, polished
-by its affine law (now cached); ``"qp_unpolished"``: the plugin's own point and multipliers,
-which passed the KKT check; ``"daqp_soft"``: the soft QP by DAQP's own soft rows
-(:class:`pnsmpc.qp.soft_daqp.DaqpSoftSolver`), ``"dual_active_set"``: by the soft QP's dual
-active-set solver (:class:`pnsmpc.qp.soft_dual.SoftDualSolver`), both KKT-checked the same way."""
+QpPath = Literal["active_set_map", "qp", "qp_unpolished", "daqp_soft"]
+"""``"active_set_map"``: a cached affine law; ``"qp"``: DAQP's active set, polished by its
+affine law (now cached); ``"qp_unpolished"``: DAQP's own point and multipliers, which passed
+the KKT check; ``"daqp_soft"``: the soft QP by DAQP's own soft rows
+(:class:`pnsmpc.qp.soft_daqp.DaqpSoftSolver`), KKT-checked the same way."""
 
 
 @dataclass
@@ -28,8 +28,7 @@ class QpSolution:
     ----------
     found : bool
         True when ``z`` is a verified optimum (``status == "optimal"``).
-    status : str
-        One of :data:`QP_STATUSES`.
+    status : QpStatus
     z : ndarray, shape (nz,) or None
     lam_x : ndarray, shape (nz,) or None
         Bound multipliers, CasADi's convention (> 0 on an active upper side).
@@ -40,21 +39,21 @@ class QpSolution:
         unpolished answer.
     kkt : float
         Worst verified residual (inf when nothing was verified).
-    path : str or None
-        One of :data:`QP_PATHS` (None when not found).
+    path : QpPath or None
+        None when not found.
     time : float
         Wall time of the solve [s].
     extras : dict
-        ``solver_status`` (the plugin's words, when it was called), ``polished``.
+        ``solver_status`` (the solver's words, when it was called), ``polished``.
     """
 
     found: bool
-    status: str
+    status: QpStatus
     z: np.ndarray | None
     lam_x: np.ndarray | None = None
     lam_a: np.ndarray | None = None
     active: tuple[int, ...] | None = None
     kkt: float = np.inf
-    path: str | None = None
+    path: QpPath | None = None
     time: float = 0.0
     extras: dict = field(default_factory=dict)

@@ -40,30 +40,19 @@ import scipy.sparse.linalg as spla
 from scipy.optimize import linprog
 
 from pnsmpc.errors import ModelError
-from pnsmpc.settings import VERIFY_TOL
+from pnsmpc.settings import (
+    FARKAS_FREE_TOL,
+    SPARSE_DEPENDENCE_TOL,
+    SPARSE_DIVERGENCE,
+    SPARSE_FEASIBILITY_TOL,
+    SPARSE_MAX_REFINE,
+    SPARSE_REFINE_TOL,
+    SPARSE_REGULARIZATION,
+    SPARSE_SINGULAR_TOL,
+    VERIFY_TOL,
+)
 
 __all__ = ["BoxQpSolution", "SchurWorkingSet", "SparseBoxQp", "box_qp_kkt_residual"]
-
-#: relative regularization of the LDL' factorization (removed by iterative refinement):
-#: 1e-12 max|K0| leaves a first residual ~1e-4 that two refinements bring to rounding level
-REGULARIZATION = 1e-12
-#: iterative refinement stops at the backward error max|K0 y - rhs| <= REFINE_TOL * max(1, max|rhs|,
-#: ||K0||_inf max|y|), or when a step no longer reduces the residual
-REFINE_TOL = 1e-14
-MAX_REFINE = 6
-#: a bound counts as violated above FEASIBILITY_TOL (absolute); kept below VERIFY_TOL
-FEASIBILITY_TOL = 1e-10
-#: an added bound is a combination of the working set when its Schur pivot is below this
-#: (relative to its diagonal entry of K0^-1)
-DEPENDENCE_TOL = 1e-8
-#: the iterations stop ("diverged") when a multiplier exceeds this, relative to max(1, max|g|):
-#: near-dependent working sets of an infeasible problem, told apart by min_violation
-DIVERGENCE = 1e12
-
-
-
-
-
 
 @dataclass
 class BoxQpSolution:
@@ -82,7 +71,7 @@ class BoxQpSolution:
     status : str
         ``"optimal"`` (verified), ``"infeasible"`` (the dual method's proof: a violated
         bound dependent on the working set with no multiplier to block), ``"diverged"``
-        (a multiplier beyond :data:`DIVERGENCE`), ``"max_iterations"`` or ``"inaccurate"``
+        (a multiplier beyond :data:`pnsmpc.settings.SPARSE_DIVERGENCE`), ``"max_iterations"`` or ``"inaccurate"``
         (finished but the verification failed).
     kkt : float
         Worst verified residual (see :meth:`SparseBoxQp.kkt_residual`).
@@ -109,7 +98,7 @@ class _Kkt:
     def __init__(self, H: sp.spmatrix, C: sp.spmatrix) -> None:
         nz, ne = H.shape[0], C.shape[0]
         K = sp.bmat([[H, C.T], [C, None]], format="csc")
-        delta = REGULARIZATION * max(1.0, float(abs(K).max()))
+        delta = SPARSE_REGULARIZATION * max(1.0, float(abs(K).max()))
         reg = sp.diags(np.concatenate((np.full(nz, delta), np.full(ne, -delta))))
         try:
             self._ldl = qdldl.Solver(sp.csc_matrix(K + reg))
@@ -122,7 +111,7 @@ class _Kkt:
         _, res = self.solve(probe)
         # a singular K0 leaves a residual of the order of the right-hand side (y ~ 1/delta);
         # a regular one rounding level (5.6e-8 at 131000 unknowns, grid of 1000 areas)
-        if not res <= 1e-6 * max(1.0, np.abs(probe).max()):
+        if not res <= SPARSE_SINGULAR_TOL * max(1.0, np.abs(probe).max()):
             raise ModelError(f"the KKT matrix ({self.n} x {self.n}) is singular: a test solve left residual "
                                  f"{res:.1e} (C not of full row rank, e.g. x(N) = xO not reachable in N steps, "
                                  f"or H not positive definite on the null space of C)")
@@ -132,8 +121,8 @@ class _Kkt:
         y = self._ldl.solve(rhs)
         res = rhs - self.K @ y
         err = float(np.abs(res).max())
-        tol = REFINE_TOL * max(1.0, float(np.abs(rhs).max()), self._norm_inf * float(np.abs(y).max()))
-        for _ in range(MAX_REFINE):
+        tol = SPARSE_REFINE_TOL * max(1.0, float(np.abs(rhs).max()), self._norm_inf * float(np.abs(y).max()))
+        for _ in range(SPARSE_MAX_REFINE):
             if err <= tol:
                 break
             y_new = y + self._ldl.solve(res)
@@ -184,7 +173,7 @@ class SparseBoxQp:
         self._cols: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()
         n = self.kkt_matrix.n
         self._cache_size = max(64, min(1024, 2**26 // n)) if column_cache is None else int(column_cache)
-        self._mu_limit = DIVERGENCE
+        self._mu_limit = SPARSE_DIVERGENCE
         self._free: tuple | None = None  # (unbounded entries, C on them, LU of its normal matrix): farkas_bound
 
     # ------------------------------------------------------------------ columns
@@ -210,7 +199,7 @@ class SparseBoxQp:
         g, d = np.asarray(g, dtype=float), np.asarray(d, dtype=float)
         y0, _ = self.kkt_matrix.solve(np.concatenate((-g, d)))
         y0b = y0[self.bounded]
-        self._mu_limit = DIVERGENCE * max(1.0, float(np.abs(g).max(initial=0.0)))
+        self._mu_limit = SPARSE_DIVERGENCE * max(1.0, float(np.abs(g).max(initial=0.0)))
         ws = SchurWorkingSet(self.bounded.size)
         its = self._start(ws, warm, y0b)
         status, its2 = self._dual_loop(ws, y0b)
@@ -245,7 +234,7 @@ class SparseBoxQp:
                 continue
             col = self._column(k)[1]
             a, sigma = ws.probe(k, col)
-            if sigma > DEPENDENCE_TOL * col[k]:
+            if sigma > SPARSE_DEPENDENCE_TOL * col[k]:
                 ws.append(k, 1 if s > 0 else -1, bound, col, 0.0, a, sigma)
         its = 0
         while ws.ks:
@@ -266,7 +255,7 @@ class SparseBoxQp:
             viol = np.maximum(zb - self._ub_b, self._lb_b - zb)
             viol[ws.ks] = -np.inf
             p = int(np.argmax(viol)) if viol.size else 0
-            if viol.size == 0 or viol[p] <= FEASIBILITY_TOL:
+            if viol.size == 0 or viol[p] <= SPARSE_FEASIBILITY_TOL:
                 return "optimal", its
             its, ok = self._add(ws, p, 1 if zb[p] > self._ub_b[p] else -1, zb[p], its)
             if not ok:
@@ -283,7 +272,7 @@ class SparseBoxQp:
         while True:
             its += 1
             a, sigma = ws.probe(p, col_p)
-            if sigma <= DEPENDENCE_TOL * col_p[p]:
+            if sigma <= SPARSE_DEPENDENCE_TOL * col_p[p]:
                 # p is a combination of W: only the multipliers move (mu_p = s_p tau, mu_W -= a s_p tau)
                 dmu_W, dmu_p, step_len = -a * s_p, float(s_p), np.inf
             else:
@@ -318,7 +307,7 @@ class SparseBoxQp:
         entries; one sparse factorization of C_F'C_F, made at the first call), so a dual ray of the
         active-set method (``extras["certificate_nu"]`` of an unsolved :meth:`solve`) gives a
         certificate in one sparse solve where the LP takes seconds at 100 areas. -inf when nu
-        gives none (a wrong sign, or a residual on F above 1e-12 of max|c| after the projection).
+        gives none (a wrong sign, or a residual on F above FARKAS_FREE_TOL of max|c| after the projection).
         """
         nu = np.asarray(nu, dtype=float)
         if self._free is None:
@@ -331,10 +320,10 @@ class SparseBoxQp:
                 nu = nu - CF @ lu.solve(CF.T @ nu)
         c = self._CT @ nu
         scale = float(np.abs(c).max(initial=0.0))
-        if not scale > 0.0 or np.abs(c[free]).max(initial=0.0) > 1e-12 * scale:
+        if not scale > 0.0 or np.abs(c[free]).max(initial=0.0) > FARKAS_FREE_TOL * scale:
             return -np.inf
         c, nu = c / scale, nu / scale
-        c[free] = 0.0  # below 1e-12 (rounding): these entries carry no multiplier
+        c[free] = 0.0  # below FARKAS_FREE_TOL (rounding): these entries carry no multiplier
         # alpha = max(-c, 0) on upper bounds, beta = max(c, 0) on lower ones (alpha - beta = -c)
         if np.any((c < 0) & ~np.isfinite(self.ub)) or np.any((c > 0) & ~np.isfinite(self.lb)):
             return -np.inf
