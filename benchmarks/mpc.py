@@ -3,25 +3,38 @@
 ``python -m benchmarks.mpc [--scenario scenario2] [--disc D] [--mpc MPCzero]``
 
 The closed loop is driven by the fast controller; at every step the same (x, load) is
-also given to the cvxpy + Clarabel baseline (built once, parameterized), to Opti +
-qpOASES through ``to_function`` and to the bare ``casadi.conic`` call of the fast
-controller's QP (its solver alone, no Python around it but the call). Inputs are
-compared too, so the timing is of equal answers.
+also given to
+
+* the *floor* of any explicit-law step of that size: ``theta = (x, load)``,
+  ``z = K theta + k`` and the feasibility check ``min(G theta + g) >= 0`` with numpy, K, k,
+  G, g the controller's current law (z and the slacks of all rows);
+* the bare DAQP call on the controller's QP (``casadi.conic``, no Python around it but the
+  call);
+* the cvxpy + Clarabel baseline (built once, parameterized) and Opti + qpOASES through
+  ``to_function`` (``tests/support``).
+
+Inputs are compared too, so the timing is of equal answers; the ratios are of medians in
+this one run. Run as a command it sets ``OPENBLAS_NUM_THREADS=1`` unless already set (the
+matrices are small; BLAS threads only add noise).
 """
 
 from __future__ import annotations
 
-import argparse
-import time
-import traceback
-from collections.abc import Sequence
+import os
 
-import numpy as np
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from benchmarks.measure import step_stats_us
-from pnsmpc.errors import PnsmpcError
-from pnsmpc.io.native import native_stdout_silenced
-from pnsmpc.mpc.problem import MpcProblem
+import argparse  # noqa: E402
+import time  # noqa: E402
+import traceback  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from benchmarks.measure import step_stats_us  # noqa: E402
+from pnsmpc.errors import PnsmpcError  # noqa: E402
+from pnsmpc.io.native import native_stdout_silenced  # noqa: E402
+from pnsmpc.mpc.problem import MpcProblem  # noqa: E402
 
 __all__ = ["CONTROLLERS", "bench_mpc", "bench_variant", "main", "scenario_problem"]
 
@@ -29,26 +42,49 @@ __all__ = ["CONTROLLERS", "bench_mpc", "bench_variant", "main", "scenario_proble
 CONTROLLERS = ("controller", "cvxpy_clarabel", "opti_qpoases")
 
 
-def bench_mpc(problem: MpcProblem, plant_A, plant_B, plant_L, loads: np.ndarray, solver: str = "auto") -> dict:
-    """Median/p95/max wall time per step (microseconds) of the controllers on one loop."""
+def _floor(ctrl):
+    """The floor step of the controller's current law (module docstring): (x, load) -> ok."""
+    law = ctrl.map.recent_laws(1)[0]
+    nz, c0, r = ctrl.qp.nz, ctrl.qp.nz + ctrl.qp.ne, ctrl.qp.rows.count
+    K, k = law.Pc[:nz, :-1].copy(), law.Pc[:nz, -1].copy()
+    G, g = law.Pc[c0:c0 + r, :-1].copy(), law.Pc[c0:c0 + r, -1].copy()
+
+    def step(x, load):
+        theta = np.concatenate((x, load))
+        z = K @ theta + k
+        return (G @ theta + g).min() >= 0.0, z
+
+    return step
+
+
+def bench_mpc(problem: MpcProblem, plant_A, plant_B, plant_L, loads: np.ndarray) -> dict:
+    """Median/p95/max wall time per step (microseconds) of the floor, the controller, bare
+    DAQP, cvxpy + Clarabel and Opti on one loop, and the ratios of the medians."""
+    from benchmarks.solvers import condensed_conic
     from pnsmpc.control.centralized import CentralizedMpc
-    from pnsmpc.qp.backend import ConicBackend
     from tests.support.cvxpy_reference import ClarabelMpc
     from tests.support.opti_reference import OptiReferenceMpc
 
-    fast = CentralizedMpc(problem, solver=solver)
-    bare = ConicBackend(fast.qp, fast.solver_name)
+    fast = CentralizedMpc(problem)
+    _, bare = condensed_conic(fast.qp, "daqp")
     others = {"cvxpy_clarabel": ClarabelMpc(problem), "opti_qpoases": OptiReferenceMpc(problem, solver="qpoases")}
-    times = {"controller": [], "bare_solver": [], **{k: [] for k in others}}
+    times = {"floor": [], "controller": [], "bare_daqp": [], **{k: [] for k in others}}
     max_du = {k: 0.0 for k in others}
+    floor_z = 0.0
     x = np.zeros(problem.n)
     for load in loads:
+        floor = _floor(fast)  # the law of the last step (the one this step will most likely use)
+        t0 = time.perf_counter()
+        _, z_floor = floor(x, load)
+        times["floor"].append(time.perf_counter() - t0)
         st = fast.step(x, load)
         times["controller"].append(st.solve_time)
+        if st.path == "active_set_map":
+            floor_z = max(floor_z, float(np.abs(z_floor[:problem.m] - st.u).max()))
         theta = np.concatenate((x, load))
         t0 = time.perf_counter()
-        bare.solve(theta)
-        times["bare_solver"].append(time.perf_counter() - t0)
+        bare(theta)
+        times["bare_daqp"].append(time.perf_counter() - t0)
         for name, ctrl in others.items():
             t0 = time.perf_counter()
             other = ctrl.step(x, load)
@@ -58,8 +94,10 @@ def bench_mpc(problem: MpcProblem, plant_A, plant_B, plant_L, loads: np.ndarray,
         x = plant_A @ x + plant_B @ st.u + plant_L @ load
     out = {name: step_stats_us(t) for name, t in times.items()}
     med = out["controller"]["median_us"]
-    out["ratios"] = {f"{name}/controller": out[name]["median_us"] / med for name in times if name != "controller"}
-    out["max_input_difference"] = max_du
+    out["ratios"] = {"controller/floor": med / out["floor"]["median_us"],
+                     **{f"{name}/controller": out[name]["median_us"] / med
+                        for name in ("bare_daqp", *others)}}
+    out["max_input_difference"] = {"floor (same law)": floor_z, **max_du}
     out["path_counts"] = {k: v for k, v in fast.path_counts.items() if v}
     out["status_counts"] = dict(fast.status_counts)
     out["solver"] = fast.solver_name
@@ -115,14 +153,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--scenario", default="scenario2", choices=["scenario1", "scenario2", "scenario3"])
     ap.add_argument("--disc", default="D", choices=["D", "Dss"])
     ap.add_argument("--mpc", default="MPCzero", choices=["MPCzero", "MPCfull", "MPCdiag"])
-    ap.add_argument("--solver", default="auto")
     args = ap.parse_args(argv)
     pb, A, B, L, loads = scenario_problem(args.scenario, args.disc, args.mpc)
-    res = bench_mpc(pb, A, B, L, loads, solver=args.solver)
-    print(f"\n{args.scenario} {args.disc}_{args.mpc}, N = {pb.N}, {loads.shape[0]} steps, "
-          f"QP solver {res['solver']}; times per step in microseconds")
+    with native_stdout_silenced():
+        res = bench_mpc(pb, A, B, L, loads)
+    print(f"{args.scenario} {args.disc}_{args.mpc}, N = {pb.N}, {loads.shape[0]} steps, QP solver {res['solver']}, "
+          f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, load average "
+          f"{os.getloadavg()[0]:.1f}; times per step in microseconds")
     print(f"{'':24s}{'median':>10s}{'p95':>10s}{'max':>10s}")
-    for name in ("controller", "bare_solver", "cvxpy_clarabel", "opti_qpoases"):
+    for name in ("floor", "controller", "bare_daqp", "cvxpy_clarabel", "opti_qpoases"):
         s = res[name]
         print(f"{name:24s}{s['median_us']:10.1f}{s['p95_us']:10.1f}{s['max_us']:10.1f}")
     for name, r in res["ratios"].items():
@@ -130,3 +169,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print("paths:", res["path_counts"], "statuses:", res["status_counts"])
     print("max |u - u_controller|:", {k: f"{v:.1e}" for k, v in res["max_input_difference"].items()})
     return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -11,14 +11,10 @@ perturbed questions whose P^N is infeasible:
 
 With ``--every-area`` each sample asks these two questions for every area (M times as many).
 
-Each is answered by the soft re-solve (path ``soft_qp``). Four soft solvers
-(:class:`pnsmpc.qp.soft.SoftQp` methods) are timed on the same questions: ``auto`` (the
-default: DAQP's own soft rows in C, KKT-verified on the soft QP), ``dual`` (the soft dual
-active-set solver in numpy, warm-started from similar earlier answers, CasADi's DAQP plugin
-first when none is; KKT-verified; the default before), ``layer`` (the verified QP layer
-alone: laws, CasADi's DAQP plugin, KKT verification; the default before that) and
-``clarabel`` (the interior-point fallback alone). The inputs are compared with those of the
-other verified methods and with Clarabel's (independent solutions of the same soft problem).
+Each is answered by the soft re-solve (path ``soft_qp``: DAQP's own soft rows in C,
+KKT-verified on the soft QP). The fallback (Clarabel on the same soft problem in sparse
+form, :class:`pnsmpc.qp.soft.SparseSoftQp`) is timed on the same questions, and its inputs
+are compared with the controller's (independent solutions of the same soft problem).
 
 The controller builds its QP plugin and its soft re-solve at construction (scenario 2 is
 small, :class:`pnsmpc.control.centralized.CentralizedMpc`), so no question pays a one-time
@@ -43,27 +39,24 @@ from pnsmpc.mpc.problem import MpcProblem
 __all__ = ["main", "perturbed_steps"]
 
 
-MODES = ("auto", "dual", "layer", "clarabel")
-
-
-def _controller(mode: str) -> tuple[CentralizedMpc, object, object]:
+def _controller() -> tuple[CentralizedMpc, object, object]:
     net = load_scenario(2)
     model = discretize(continuous_model(net), "D", net.Ts)
     pb = MpcProblem.for_power_network(model.A, model.B, model.L, theta_max=net.theta_max,
                                       u_max=net.u_max, N=net.mpc.N, q_diag=net.mpc.Q, r=net.mpc.R)
-    ctrl = CentralizedMpc(pb, soft_method=mode)
-    return ctrl, net, model
+    return CentralizedMpc(pb), net, model
 
 
-def perturbed_steps(mode: str, samples: int, every_area: bool = False) -> dict[str, dict[str, list]]:
-    """Times [s], statuses, paths and inputs of the perturbed steps, by kind, with the soft
-    solver ``mode`` (one of :data:`MODES`); the first ``samples`` samples of the load profile,
-    the area k mod M at sample k or (``every_area``) each area."""
-    ctrl, net, model = _controller(mode)
+def perturbed_steps(samples: int, every_area: bool = False) -> dict[str, dict[str, list]]:
+    """Times [s], statuses, paths and inputs of the perturbed steps, by kind, and the time and
+    input of the Clarabel fallback on the same question; the first ``samples`` samples of the
+    load profile, the area k mod M at sample k or (``every_area``) each area."""
+    ctrl, net, model = _controller()
+    soft = ctrl._soft_qp()
     loads = net.load_profile()[:samples]
     M = net.n_areas
-    out = {kind: {"time": [], "cpu": [], "status": [], "u": [], "soft_verified": [], "soft_path": []}
-           for kind in ("state", "load")}
+    out = {kind: {"time": [], "cpu": [], "status": [], "u": [], "soft_verified": [], "soft_path": [],
+                  "fallback_time": [], "fallback_u": []} for kind in ("state", "load")}
     x = np.zeros(model.A.shape[0])
     for k, load in enumerate(loads):
         u = ctrl.step(x, load).u  # the sample's own step
@@ -77,6 +70,11 @@ def perturbed_steps(mode: str, samples: int, every_area: bool = False) -> dict[s
             rec["u"].append(st.u)
             rec["soft_verified"].append(bool(st.extras.get("soft_verified", False)))
             rec["soft_path"].append(st.extras.get("soft_path"))
+            theta = ctrl.problem.theta(xq, lq)
+            t0 = time.perf_counter()
+            ip = soft.fallback(theta)
+            rec["fallback_time"].append(time.perf_counter() - t0)
+            rec["fallback_u"].append(ip.z[:ctrl.problem.m] if ip.found else np.full(ctrl.problem.m, np.nan))
         x = model.A @ x + model.B @ u + model.L @ load
     return out
 
@@ -108,18 +106,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench_soft: --samples: expected an integer in [1, {profile}] (scenario 2's load profile), "
               f"found {args.samples}", file=sys.stderr)
         return 2
-    runs = {mode: perturbed_steps(mode, args.samples, args.every_area) for mode in MODES}
+    res = perturbed_steps(args.samples, args.every_area)
     for kind in ("state", "load"):
-        for mode, res in runs.items():
-            rec = res[kind]
-            counts = {s: rec["status"].count(s) for s in sorted(set(rec["status"]))}
-            paths = {p: rec["soft_path"].count(p) for p in sorted(set(map(str, rec["soft_path"])))}
-            print(_line(f"{kind}/{mode} wall", rec["time"]), counts, paths,
-                  f"verified {sum(rec['soft_verified'])}/{len(rec['soft_verified'])}")
-            print(_line(f"{kind}/{mode} cpu", rec["cpu"]))
-        u = {mode: np.array(res[kind]["u"]) for mode, res in runs.items()}
-        print(f"{kind}: max |u_auto - u_M| for M =",
-              ", ".join(f"{mode}: {np.abs(u['auto'] - u[mode]).max():.2e}" for mode in MODES[1:]))
+        rec = res[kind]
+        counts = {s: rec["status"].count(s) for s in sorted(set(rec["status"]))}
+        paths = {p: rec["soft_path"].count(p) for p in sorted(set(map(str, rec["soft_path"])))}
+        print(_line(f"{kind} wall", rec["time"]), counts, paths,
+              f"verified {sum(rec['soft_verified'])}/{len(rec['soft_verified'])}")
+        print(_line(f"{kind} cpu", rec["cpu"]))
+        print(_line(f"{kind} fallback (Clarabel)", rec["fallback_time"]))
+        print(f"{kind}: max |u - u_Clarabel| = {np.nanmax(np.abs(np.array(rec['u']) - rec['fallback_u'])):.2e}")
     return 0
 
 

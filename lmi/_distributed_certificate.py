@@ -9,14 +9,12 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._distributed_local import area_level, local_lmi, local_min_eig, tie_keys, validated, view
+from .settings import GLOBAL_TOL
 
 if TYPE_CHECKING:
     from .distributed import DistributedDesign
 
 __all__ = ["GlobalCertificate", "certify_global", "local_margins", "min_pivot"]
-
-#: tolerance of the global certificate: lambda_max(decrease) <= GLOBAL_TOL * lambda_max(S)
-GLOBAL_TOL = 1e-9
 
 
 @dataclass

@@ -12,18 +12,9 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from .errors import LmiInfeasibleError, LmiInputError
-
-#: strict margins of the local LMIs (2), relative to the normalization scale
-LOCAL_DELTA = 1e-7
-S_FLOOR = 1e-7
-#: margin of (2) in the consensus step: the tie averages then stay feasible for both ends
-#: while the copies still disagree a little (the check step uses LOCAL_DELTA)
-CONSENSUS_DELTA = 1e-2
-#: weight of tr(S_i) against the consensus penalty in the consensus step
-TRACE_WEIGHT = 1.0
-_CLARABEL = {"max_iter": 200, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9}
-#: the consensus step only steers the tie matrices (its answer is never certified): looser
-_CLARABEL_CONSENSUS = {"max_iter": 100, "tol_gap_abs": 1e-6, "tol_gap_rel": 1e-6, "tol_feas": 1e-7}
+from .settings import CONSENSUS_CLARABEL as _CLARABEL_CONSENSUS
+from .settings import CONSENSUS_DELTA, LOCAL_DELTA, S_FLOOR, SYMMETRY_TOL, TRACE_WEIGHT
+from .settings import LOCAL_CLARABEL as _CLARABEL
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,7 +77,7 @@ def check_subsystem(label, sub: Subsystem) -> Subsystem:
     H = checked_array(label, "H", sub.H, (None, n))
     for name, M, definite in (("Q", Q, False), ("R", R, True)):
         scale = max(1.0, float(np.abs(M).max(initial=0.0)))
-        if np.abs(M - M.T).max(initial=0.0) > 1e-10 * scale:
+        if np.abs(M - M.T).max(initial=0.0) > SYMMETRY_TOL * scale:
             raise LmiInputError(f"subsystem {label!r}: {name} must be symmetric")
         low = float(np.linalg.eigvalsh(0.5 * (M + M.T))[0]) if M.size else 1.0
         if (definite and low <= 1e-12 * scale) or (not definite and low < -1e-10 * scale):

@@ -29,25 +29,8 @@ import numpy as np
 
 from ._validate import Problem
 from .scaling import block_inv
+from .settings import CHORDAL_MIN_STATES, DEFAULT_CLARABEL
 from .structure import block_masks, general_map, symmetric_map
-
-#: State dimension from which Clarabel's chordal decomposition is switched on.
-CHORDAL_MIN_STATES = 40
-
-DEFAULT_CLARABEL = {
-    # Chordal decomposition splits the big LMI into cliques whose recombination
-    # loses accuracy on small problems like the benchmark's, where the full cone is
-    # cheap; solve_scaled switches it on from CHORDAL_MIN_STATES states.
-    "chordal_decomposition_enable": False,
-    # faer's factorization proved more robust than qdldl (which "auto" picks for small
-    # problems): qdldl stalled into NumericalError on badly scaled random designs
-    "direct_solve_method": "faer",
-    "max_iter": 300,
-    "tol_gap_abs": 1e-10,
-    "tol_gap_rel": 1e-10,
-    "tol_feas": 1e-10,
-    "tol_ktratio": 1e-8,
-}
 
 
 @dataclass

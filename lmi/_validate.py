@@ -7,8 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import LmiInfeasibleError, LmiInputError
-
-_SYM_TOL = 1e-10
+from .settings import SYMMETRY_TOL as _SYM_TOL
 
 
 @dataclass(frozen=True)

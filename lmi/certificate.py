@@ -10,10 +10,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Certificate", "certify", "inverse_blocks"]
+from .settings import LYAPUNOV_TOL
 
-#: default tolerance on the relative Lyapunov residual lambda_max(M) / lambda_max(S)
-LYAPUNOV_TOL = 1e-9
+__all__ = ["Certificate", "certify", "inverse_blocks"]
 
 
 @dataclass

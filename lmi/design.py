@@ -14,17 +14,10 @@ from .certificate import LYAPUNOV_TOL, Certificate, inverse_blocks
 from .errors import LmiInfeasibleError, LmiInputError, LmiNumericalError
 from .repair import certify_repaired
 from .scaling import riccati_reference, whitening
+from .settings import RETRY_LADDER
 
 __all__ = ["TerminalDesign", "design_terminal"]
 
-#: (back-off, Clarabel settings) of the successive solves; after a solve that returned
-#: an uncertifiable answer the coordinates are also re-whitened from that answer
-_LADDER = (
-    (0.0, {}),
-    (0.0, {"equilibrate_enable": False}),
-    (1e-8, {"static_regularization_constant": 1e-7}),
-    (1e-6, {"direct_solve_method": "qdldl", "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9}),
-)
 _CONVERGED = ("optimal", "optimal_inaccurate")
 _INFEASIBLE = ("infeasible", "infeasible_inaccurate")
 _UNBOUNDED = ("unbounded", "unbounded_inaccurate")
@@ -210,7 +203,7 @@ def design_terminal(
     else:
         T, W = whitening(np.linalg.inv(ref[0]), ref[1], prob.state_sizes, prob.input_sizes)
     last_cert, statuses = None, []
-    for backoff, settings in _LADDER:
+    for backoff, settings in RETRY_LADDER:
         raw = solve_scaled(prob, T, W, backoff, {**settings, **(solver_options or {})})
         info = {"status": raw.status, "compile_time": raw.compile_time,
                 "solve_time": raw.solve_time, "iterations": raw.iterations,

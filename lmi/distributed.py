@@ -84,6 +84,7 @@ from ._distributed_local import (
     view,
 )
 from .errors import LmiInfeasibleError, LmiInputError, LmiNumericalError
+from .settings import CHECK_EVERY, DEFAULT_EPS, DEFAULT_RHO, GAIN_LADDER, RELAXATION, RUNG_ROUNDS
 
 __all__ = [
     "DistributedDesign",
@@ -97,22 +98,6 @@ __all__ = [
     "local_margins",
     "redesign",
 ]
-
-#: contraction margin eps of (1), and the default consensus penalty
-DEFAULT_EPS = 1e-3
-DEFAULT_RHO = 30.0
-#: over-relaxation of the consensus steps (1: plain ADMM)
-RELAXATION = 1.8
-#: consensus rounds between two check steps (each costs about one round)
-CHECK_EVERY = 2
-#: rungs (w, r) of the local gain design, tried in turn: the LQR gain with the non-output state
-#: weights scaled by w and R by r ((1, 1): plain LQR). The second rung certified synthetic
-#: networks in 4-12 rounds (ring + chords, M = 50 / 200 / 1000) and 8-68 (grid, M = 50 / 200 /
-#: 1000), where (0.1, 1) took 28-32 rounds on the rings and left the 1000-area grid infeasible
-#: (the joint problem of every local LMI has a Farkas certificate: benchmarks.diag_distributed_lmi)
-GAIN_LADDER = ((1.0, 1.0), (0.1, 0.1))
-#: consensus rounds of each rung of the ladder but the last (which gets the rest)
-RUNG_ROUNDS = 40
 
 
 @dataclass

@@ -23,12 +23,10 @@ import scipy.linalg as sla
 
 from ._validate import Problem
 from .certificate import Certificate, certify, inverse_blocks, lyapunov_matrix
+from .settings import MAX_REPAIR
 from .structure import block_masks, symmetric_map
 
 __all__ = ["MAX_REPAIR", "certify_repaired"]
-
-#: accepted log det S change per state (1e-6: about a 1e-6 relative enlargement of S)
-MAX_REPAIR = 1e-6
 
 
 def _scaling_step(prob: Problem, S: np.ndarray, K: np.ndarray, cert: Certificate) -> float:

@@ -50,15 +50,16 @@ def test_fast_controller_equals_opti_reference(mpc, level):
     fast, opti, clar = CentralizedMpc(pb), OptiReferenceMpc(pb), ClarabelMpc(pb)
     compared, infeasible, active = 0, 0, 0
     for x, load in random_points(pb, 12, seed=7):
-        got, want = fast.step(x, load), opti.step(x, load)
+        got = fast.step(x, load)
         clar.step(x, load)
         assert np.all(got.u <= pb.u_upper) and np.all(got.u >= pb.u_lower)
         expected = EXPECTED_STATUS[str(clar.prob.status)]
         assert got.status == expected
-        if expected == "infeasible":
-            assert got.path == "soft_qp" and want.status != "optimal"
+        if expected == "infeasible":  # certified infeasible by Clarabel, independently
+            assert got.path == "soft_qp"
             infeasible += 1
             continue
+        want = opti.step(x, load)
         assert want.status == "optimal"
         np.testing.assert_allclose(got.u, want.u, rtol=0, atol=1e-8)
         compared += 1
@@ -125,23 +126,12 @@ def test_infeasible_state_gives_status_and_fallback():
     assert ok.status == "optimal"
 
 
-@pytest.mark.parametrize("solver", ["qpoases", "daqp", "osqp", "proxqp", "hpipm"])
-def test_selectable_solvers_give_the_exact_answer(solver):
-    pb = scenario2("MPCzero")
-    fast, ref = CentralizedMpc(pb, solver=solver), CentralizedMpc(pb, solver="qpoases")
-    x = np.zeros(pb.n)
-    x[1] = 0.1
-    for k in range(3):
-        got, want = fast.step(x, np.zeros(pb.p)), ref.step(x, np.zeros(pb.p))
-        assert got.status == "optimal"
-        np.testing.assert_allclose(got.u, want.u, atol=1e-9, rtol=0)
-        x = pb.A @ x + pb.B @ got.u
-
-
-@pytest.mark.parametrize("name", ["highs", "gurobi"])
+@pytest.mark.parametrize("name", ["highs", "qpoases", "osqp", "gurobi"])
 def test_refused_solvers(name):
-    with pytest.raises(ControllerConfigError, match=name):
+    # DAQP is the condensed QP's solver; any other name is refused before any work
+    with pytest.raises(ControllerConfigError, match=rf"solver: expected 'auto' or 'daqp' .*, found '{name}'"):
         CentralizedMpc(scenario2(), solver=name)
+    assert CentralizedMpc(scenario2(), solver="DAQP").solver_name == "daqp"
 
 
 def test_problem_validation_messages():

@@ -221,12 +221,11 @@ TOY_CASES = {
 }
 
 
-@pytest.mark.parametrize("solver", ["daqp", "qpoases"])
 @pytest.mark.parametrize("case", sorted(TOY_CASES))
-def test_known_qp_solution_and_multipliers(case, solver):
+def test_known_qp_solution_and_multipliers(case):
     data, theta, z, lam_x, lam_a, active = TOY_CASES[case]
     qp = toy_qp(**data)
-    sol_solver = VerifiedQpSolver(qp, solver)
+    sol_solver = VerifiedQpSolver(qp)
     for path in ("qp", "active_set_map"):  # the second call is answered by the cached law
         sol = sol_solver.solve(np.array([theta]))
         assert sol.found and sol.status == "optimal" and sol.path == path
@@ -248,14 +247,13 @@ def test_kkt_residual_refuses_wrong_answers():
     assert qp.kkt_residual(th, z + 0.1, lam_x, lam_a) >= 0.1  # infeasible
 
 
-@pytest.mark.parametrize("solver,status", [("daqp", "solver_failed"), ("qpoases", "infeasible")])
-def test_infeasible_qp_gives_a_status_and_the_soft_layer_a_certificate(solver, status):
+def test_infeasible_qp_gives_a_status_and_the_soft_layer_a_certificate():
     # z1 <= 1, z2 <= 0.5 but z1 + z2 >= 2: infeasible, least violation 0.5 at z = (1, 0.5).
     # DAQP's bare "-1" is not taken as a proof: the status stays "solver_failed".
     qp = toy_qp(ubz=[1.0, 0.5], A=[[1.0, 1.0]], lba=[2.0], uba=[np.inf])
     th = np.array([1.0])
-    sol = VerifiedQpSolver(qp, solver).solve(th)
-    assert not sol.found and sol.z is None and sol.status == status and np.isinf(sol.kkt)
+    sol = VerifiedQpSolver(qp).solve(th)
+    assert not sol.found and sol.z is None and sol.status == "solver_failed" and np.isinf(sol.kkt)
     soft = SoftQp(qp)
     res = soft.solve(th)
     assert res.found and res.verified
@@ -287,21 +285,20 @@ def test_parametric_qp_validation_names_the_field():
 
 
 # --------------------------------------------------------------------------- reset
-@pytest.mark.parametrize("solver", ["qpoases", "daqp"])
-def test_reset_gives_the_steps_of_a_new_controller(solver):
+def test_reset_gives_the_steps_of_a_new_controller():
     pb = scenario2()
     points = []
     for i in range(6):  # a frequency deviation after which an angle bound becomes active
         x = np.zeros(pb.n)
         x[1 + 4 * (i % 5)] = 0.08 + 0.01 * i
         points.append((x, np.zeros(pb.p)))
-    used = CentralizedMpc(pb, solver=solver)
+    used = CentralizedMpc(pb)
     for x, load in points[::-1]:  # learn laws and warm starts on other points
         used.step(x, load)
     assert len(used.map.recent()) > 1
     used.reset()
     assert used.map.recent() == [()] and used.status_counts == {} and not any(used.path_counts.values())
-    fresh = CentralizedMpc(pb, solver=solver)
+    fresh = CentralizedMpc(pb)
     paths = []
     for x, load in points:
         a, b = used.step(x, load), fresh.step(x, load)
@@ -321,7 +318,7 @@ def test_soft_resolve_is_verified_and_agrees_with_clarabel():
     assert st.extras["min_violation"] > 1e-3  # a certified lower bound (weak duality)
     theta = pb.theta(x, np.zeros(pb.p))
     soft = SoftQp(ctrl.qp)
-    verified, clarabel = soft.solve(theta), SoftQp(ctrl.qp, method="clarabel").solve(theta)
+    verified, clarabel = soft.solve(theta), soft.fallback(theta)
     assert verified.verified and not clarabel.verified
     np.testing.assert_array_equal(verified.z, st.u_plan.ravel())
     np.testing.assert_allclose(verified.z, clarabel.z, rtol=0, atol=1e-5)  # Clarabel to its tolerance

@@ -7,8 +7,6 @@ constraints; the box-QP solver alone on a problem with a hand-computed solution.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
@@ -16,31 +14,20 @@ from pnsmpc import continuous_model, discretize, load_scenario
 from pnsmpc.control import sparse as sparse_module
 from pnsmpc.control.centralized import CentralizedMpc
 from pnsmpc.control.sparse import SparseMpc, choose_formulation
-from pnsmpc.control.sparse_soft import SparseSoftQp
 from pnsmpc.errors import ControllerConfigError, ModelError
 from pnsmpc.io.native import native_stdout_silenced
 from pnsmpc.mpc.problem import MpcProblem
 from pnsmpc.network.synthetic import synthetic_network
-from pnsmpc.qp.soft import SoftSolution
+from pnsmpc.qp.soft import SoftSolution, SparseSoftQp
 from pnsmpc.qp.sparse_box import SparseBoxQp
 from pnsmpc.settings import VERIFY_TOL
+from support.networks import stressed_scenario2, with_theta_max
 
 
 def _problem(net, scheme="Dss", N=None):
     mod = discretize(continuous_model(net), scheme, net.Ts)
     return mod, MpcProblem.for_power_network(mod.A, mod.B, mod.L, theta_max=net.theta_max,
                                              u_max=net.u_max, N=net.mpc.N if N is None else N)
-
-
-def _with_theta_max(net, theta_max):
-    return dataclasses.replace(net, areas=tuple(dataclasses.replace(a, theta_max=theta_max) for a in net.areas))
-
-
-def _stressed_scenario2():
-    net = load_scenario(2)
-    net = dataclasses.replace(net, load_steps=tuple(dataclasses.replace(s, level=2.0 * s.level)
-                                                    for s in net.load_steps))
-    return _with_theta_max(net, 0.004)
 
 
 def _compare(net, steps, scheme="Dss"):
@@ -70,7 +57,7 @@ def test_equals_condensed_unconstrained(which):
 
 def test_equals_condensed_with_active_constraints():
     # 10 areas, |dtheta| <= 0.005: angle bounds become active after the load steps (11 of 30 steps)
-    net = _with_theta_max(synthetic_network(10, "ring_chords", seed=1, Tsim=30), 0.005)
+    net = with_theta_max(synthetic_network(10, "ring_chords", seed=1, Tsim=30), 0.005)
     rows, _ = _compare(net, 30)
     assert all(a == "optimal" and b == "optimal" for a, b, *_ in rows)
     assert max(r[2] for r in rows) <= 1e-8
@@ -79,7 +66,7 @@ def test_equals_condensed_with_active_constraints():
 
 def test_stressed_scenario2_statuses_and_inputs_agree():
     # doubled loads, |dtheta| <= 0.004: many active bounds, and 4 steps where P^N is infeasible
-    rows, _ = _compare(_stressed_scenario2(), 40)
+    rows, _ = _compare(stressed_scenario2(), 40)
     assert [a for a, *_ in rows] == [b for _, b, *_ in rows]
     assert sum(a == "infeasible" for a, *_ in rows) == 4
     for r in rows:  # both certify violation: the condensed rows' bound (soft multipliers), the sparse
@@ -101,21 +88,18 @@ def test_plan_satisfies_dynamics_and_terminal():
     assert np.array_equal(X[-1], pb.Ex @ load)
 
 
-def test_plugin_answers_are_verified():
-    """A plugin's own "success" is not enough: OSQP at eps 1e-3 without polish is not optimal."""
-    net = load_scenario(2)
-    _, pb = _problem(net)
-    ctrl = SparseMpc(pb, "osqp", solver_options={"osqp": {"verbose": False, "eps_abs": 1e-3, "eps_rel": 1e-3,
-                                                          "polish": False}})
-    load = net.load_profile()[40]
-    with native_stdout_silenced():
-        st = ctrl.step(np.full(pb.n, 0.01), load)
-    assert st.status == "solver_failed" and st.extras["kkt"] > VERIFY_TOL
-    assert np.all(st.u <= pb.u_upper) and np.all(st.u >= pb.u_lower)
-    with native_stdout_silenced():
-        exact = SparseMpc(pb, "qpoases").step(np.full(pb.n, 0.01), load)
-    assert exact.status == "optimal" and exact.extras["kkt"] <= VERIFY_TOL
-    assert np.abs(exact.u - SparseMpc(pb).step(np.full(pb.n, 0.01), load).u).max() <= 1e-8
+def test_verification_refuses_wrong_answers():
+    """Only a point that passes the KKT check on the QP data is "optimal": the exact answer
+    passes, a feasible but not optimal point, wrong-signed multipliers or an infeasible
+    point fail (stationarity, complementarity, bounds)."""
+    c = np.array([1.0, 0.2, -1.0])
+    qp = SparseBoxQp(np.eye(3), np.ones((1, 3)), np.zeros(3), np.full(3, 0.6))
+    g, d = -c, np.array([1.0])
+    sol = qp.solve(g, d)
+    assert qp.kkt_residual(sol.z, sol.nu, sol.mu, g, d) <= 1e-14
+    assert qp.kkt_residual(np.array([0.5, 0.5, 0.0]), sol.nu, sol.mu, g, d) >= 0.05
+    assert qp.kkt_residual(sol.z, sol.nu, -sol.mu, g, d) >= 0.5
+    assert qp.kkt_residual(sol.z + 0.1, sol.nu, sol.mu, g, d) >= 0.1
 
 
 def test_box_qp_known_solution():
@@ -221,6 +205,7 @@ def test_soft_re_solve_equals_the_condensed_one():
     _, pb = _problem(net)
     dense, sparse = CentralizedMpc(pb), SparseMpc(pb)
     same_c = sparse.soft_qp(quadratic=dense._soft.quadratic)
+    assert same_c.c == dense._soft.quadratic
     load0 = net.load_profile()[0]
     for area in range(net.n_areas):
         x, load = np.zeros(pb.n), load0.copy()
@@ -231,7 +216,7 @@ def test_soft_re_solve_equals_the_condensed_one():
         for status, xq, lq in questions:
             ref = dense.step(xq, lq)
             assert (ref.status, ref.path, ref.extras["soft_path"]) == (status, "soft_qp", "daqp_soft")
-            soft = same_c.solve(*sparse.qp_data(xq, lq))
+            soft = sparse.soft_solve(same_c, *sparse.qp_data(xq, lq))
             assert soft.found and not soft.verified and soft.max_slack > 1e-3
             np.testing.assert_allclose(soft.z[:pb.m], ref.u, rtol=0, atol=1e-5)
             got = sparse.step(xq, lq)  # the controller's own soft re-solve (c from the sparse H)
@@ -248,8 +233,8 @@ def test_without_a_soft_answer_the_soft_plan_is_shifted(monkeypatch):
     load = net.load_profile()[0]
     first = ctrl.step(x, load)
     assert (first.status, first.path) == ("infeasible", "soft_qp")
-    plan = ctrl.soft_qp().solve(*ctrl.qp_data(x, load)).z  # the same soft problem again
-    monkeypatch.setattr(SparseSoftQp, "solve", lambda self, g, d: SoftSolution(False, None, np.inf, False))
+    plan = ctrl.soft_solve(ctrl.soft_qp(), *ctrl.qp_data(x, load)).z  # the same soft problem again
+    monkeypatch.setattr(SparseSoftQp, "solve", lambda self, g, e, lo, hi: SoftSolution(False, None, np.inf, False))
     second = ctrl.step(x, load)
     assert (second.status, second.path) == ("infeasible", "shifted_plan")
     np.testing.assert_allclose(second.u, plan[ctrl._iu[1]:ctrl._iu[1] + pb.m], rtol=0, atol=1e-6)
@@ -262,20 +247,13 @@ def test_soft_answer_must_keep_the_hard_constraints():
     x = np.zeros(pb.n)
     x[0] = 0.5
     g, d = ctrl.qp_data(x, np.zeros(pb.p))
-    got = soft.solve(g, d)
-    assert got.found and soft._hard_ok(got.z, d)  # the dynamics hold to rounding
-    assert not soft._hard_ok(got.z, d + 1e-6)  # a point off the dynamics by 1e-6 is refused
+    got = ctrl.soft_solve(soft, g, d)
+    e = d[ctrl._dynamics_rows]
+    assert got.found and soft.hard_ok(got.z, e)  # the dynamics hold to rounding
+    assert not soft.hard_ok(got.z, e + 1e-6)  # a point off the dynamics by 1e-6 is refused
     bad = got.z.copy()
     bad[0] = pb.u_upper[0] + 1e-6  # u(0) beyond its hard bound
-    assert not soft._hard_ok(bad, d)
-
-
-def test_soft_qp_refuses_indices_outside_the_problem():
-    H, C = np.eye(3), np.ones((1, 3))
-    with pytest.raises(ModelError, match=r"soft_entries should index \[0, 3\) but holds 1..3"):
-        SparseSoftQp(H, C, np.zeros(3), np.ones(3), [3, 1], [])
-    with pytest.raises(ModelError, match=r"terminal_rows should index \[0, 1\) but holds -1..-1"):
-        SparseSoftQp(H, C, np.zeros(3), np.ones(3), [0], [-1])
+    assert not soft.hard_ok(bad, e)
 
 
 def test_no_soft_re_solve_above_its_size(monkeypatch):

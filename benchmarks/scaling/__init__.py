@@ -11,11 +11,13 @@ Cases (``--cases``, :mod:`benchmarks.scaling.cases`):
 
 * ``model:dss``: write the network file, read and validate it, continuous model, ``Dss``;
 * ``condensed:<plugin>[+<plugin>...]``: :class:`pnsmpc.control.centralized.CentralizedMpc`
-  with the first plugin drives the closed loop (MPCzero, N = 15, exact plant); then the
-  loop's thetas are given, in order, to a bare ``casadi.conic`` of each listed plugin on
-  the same condensed QP (a QP solved at every step, hot-started);
-* ``sparse:<solver>``: :class:`pnsmpc.control.sparse.SparseMpc` drives the loop (a full
-  QP at every step; ``schur`` or a ``casadi.conic`` plugin);
+  drives the closed loop (MPCzero, N = 15, exact plant applied by sparse exponentials);
+  then the loop's (x, load) are given, in order, to a bare ``casadi.conic`` of each listed
+  plugin on the same condensed QP (a QP solved at every step, warm-started;
+  :mod:`benchmarks.solvers`);
+* ``sparse:schur[+<plugin>...]``: :class:`pnsmpc.control.sparse.SparseMpc` (the Schur
+  dual active-set method, a full QP at every step) drives the loop; each listed plugin
+  replays it bare on the same sparse QP;
 * ``lmi:block``: :func:`lmi.design_terminal` with ``structure="block"``.
 
 Time-boxing: a child is killed after ``--budget`` seconds; a closed loop stops after

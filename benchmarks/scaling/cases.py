@@ -68,25 +68,36 @@ def _run_model(net) -> dict:
 
 
 def _controller(pb, kind: str, what: str):
-    """(controller, build time, {plugin: (bare backend, setup time)}, size record)."""
+    """(controller, build time, {plugin: (bare solve, setup time)}, size record).
+
+    ``condensed:<plugin>[+<plugin>...]``: the condensed controller drives the loop, each
+    plugin replays it bare on the controller's QP (:func:`benchmarks.solvers.condensed_conic`);
+    ``sparse:schur[+<plugin>...]``: the sparse controller (Schur dual active set) drives it,
+    each other plugin replays it bare on its QP (:func:`benchmarks.solvers.sparse_conic`).
+    """
+    from benchmarks.solvers import condensed_conic, sparse_conic
+
     t = time.perf_counter()
+    plugins = [s for s in what.split("+") if s]
     bare = {}
     if kind == "condensed":
         from pnsmpc.control.centralized import CentralizedMpc
-        from pnsmpc.qp.backend import ConicBackend
 
-        plugins = [s for s in what.split("+") if s]
-        ctrl = CentralizedMpc(pb, plugins[0])
+        ctrl = CentralizedMpc(pb)
         build = time.perf_counter() - t
         for name in plugins:
             t = time.perf_counter()
-            bare[name] = (ConicBackend(ctrl.qp, name), time.perf_counter() - t)
+            solve = condensed_conic(ctrl.qp, name)[1]
+            bare[name] = (lambda x, load, solve=solve: solve(np.concatenate((x, load))), time.perf_counter() - t)
         size = {"nz": int(ctrl.qp.nz), "n_rows": int(ctrl.qp.ng + ctrl.qp.ne)}
     elif kind == "sparse":
         from pnsmpc.control.sparse import SparseMpc
 
-        ctrl = SparseMpc(pb, what)
+        ctrl = SparseMpc(pb)
         build = time.perf_counter() - t
+        for name in plugins[1:]:
+            t = time.perf_counter()
+            bare[name] = (sparse_conic(ctrl, name)[1], time.perf_counter() - t)
         size = {"nz": int(ctrl.nz), "nnz_H": ctrl.nnz_H, "nnz_C": ctrl.nnz_C}
     else:
         raise ValueError(f"case kind: expected condensed or sparse, found {kind!r}")
@@ -100,7 +111,7 @@ class _Loop:
         self.times: list[float] = []
         self.cpu: list[float] = []
         self.statuses: dict[str, int] = {}
-        self.thetas: list[np.ndarray] = []
+        self.questions: list[tuple[np.ndarray, np.ndarray]] = []
         self.inputs: list[np.ndarray] = []
         self.worst_kkt = 0.0
         self.bare = {k: {"times": [], "cpu": [], "failures": 0, "du": 0.0} for k in bare}
@@ -120,7 +131,7 @@ class _Loop:
 
 
 def _run_mpc(net, model, kind: str, what: str, budget: float, partial: Emit) -> dict:
-    """Closed loop with one controller; for ``condensed`` then the bare QP of each plugin."""
+    """Closed loop with one controller, then the bare QP of each comparison plugin."""
     from pnsmpc import continuous_model
     from pnsmpc.model.plant import make_plant
     from pnsmpc.mpc.problem import mpc_problem
@@ -130,7 +141,7 @@ def _run_mpc(net, model, kind: str, what: str, budget: float, partial: Emit) -> 
     size = {"problem_time": time.perf_counter() - t}
     ctrl, build, bare, more = _controller(pb, kind, what)
     size.update(more)
-    plant = make_plant(continuous_model(net), "exact", net.Ts)
+    plant = make_plant(continuous_model(net), "exact_sparse", net.Ts)  # O(nnz): no dense n x n exponential
     loop = _Loop(bare)
     loop_budget = max(2.0, min(LOOP_BUDGET, 0.8 * budget - build - sum(v[1] for v in bare.values())))
 
@@ -139,8 +150,8 @@ def _run_mpc(net, model, kind: str, what: str, budget: float, partial: Emit) -> 
 
     _closed_loop(ctrl, net, plant, loop, loop_budget, report)
     report()
-    for name, (backend, _) in bare.items():
-        _replay(backend, loop, loop.bare[name], pb.m, report)
+    for name, (solve, _) in bare.items():
+        _replay(solve, loop, loop.bare[name], pb.m, report)
     return loop.result(ctrl, build, net.Tsim, size, bare)
 
 
@@ -155,7 +166,7 @@ def _closed_loop(ctrl, net, plant, loop: _Loop, loop_budget: float, report: Call
         loop.cpu.append(time.process_time() - c)
         loop.statuses[st.status] = loop.statuses.get(st.status, 0) + 1
         loop.worst_kkt = max(loop.worst_kkt, float(st.extras.get("kkt", 0.0)))
-        loop.thetas.append(np.concatenate((x, loads[k])))
+        loop.questions.append((x, loads[k]))
         loop.inputs.append(st.u)
         x = plant.step(x, st.u, loads[k])
         now = time.perf_counter()
@@ -166,12 +177,12 @@ def _closed_loop(ctrl, net, plant, loop: _Loop, loop_budget: float, report: Call
             break
 
 
-def _replay(backend, loop: _Loop, rec: dict, m: int, report: Callable[[], None]) -> None:
-    """The loop's thetas, in order, to a bare plugin (hot starts as in a loop)."""
+def _replay(solve, loop: _Loop, rec: dict, m: int, report: Callable[[], None]) -> None:
+    """The loop's (x, load), in order, to a bare plugin (warm starts as in a loop)."""
     t_bare = last = time.perf_counter()
-    for theta, u in zip(loop.thetas, loop.inputs):
+    for (x, load), u in zip(loop.questions, loop.inputs):
         t, c = time.perf_counter(), time.process_time()
-        ok, _, z, _, _ = backend.solve(theta)
+        ok, z = solve(x, load)
         rec["times"].append(time.perf_counter() - t)
         rec["cpu"].append(time.process_time() - c)
         if ok:

@@ -7,7 +7,6 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from benchmarks.scaling.child import CHILD_MEMORY_BYTES, run_in_child
-from pnsmpc.errors import ControllerConfigError
 
 __all__ = ["BARE_BUDGET", "CASE_KINDS", "CHILD_MEMORY_BYTES", "DEFAULT_BUDGET", "DEFAULT_CASES", "DEFAULT_SIZES",
            "DEFAULT_TOPOLOGIES", "LOOP_BUDGET", "SCALING_TSIM", "best_at", "case_failed", "case_metric",
@@ -17,7 +16,7 @@ DEFAULT_SIZES = (5, 10, 20, 50, 100, 200, 500, 1000)
 DEFAULT_TOPOLOGIES = ("ring_chords", "grid")
 #: kinds of scaling case (``<kind>:<what>``) and what each accepts after the colon
 CASE_KINDS = ("model", "condensed", "sparse", "lmi")
-DEFAULT_CASES = ("model:dss", "condensed:daqp", "sparse:schur", "sparse:osqp", "lmi:block")
+DEFAULT_CASES = ("model:dss", "condensed:daqp", "sparse:schur+osqp", "lmi:block")
 DEFAULT_BUDGET = 300.0
 #: the closed loop of one case stops after this many seconds (recorded as fewer steps)
 LOOP_BUDGET = 45.0
@@ -30,8 +29,7 @@ SEED = 0
 
 def check_settings(sizes: Sequence[int], cases: Sequence[str], budget: float) -> str | None:
     """One-line message naming the bad option, or None when the settings can run."""
-    from pnsmpc.control.sparse import SPARSE_SOLVERS
-    from pnsmpc.qp.backend import check_solver_name
+    from benchmarks.solvers import PLUGIN_OPTIONS, SPARSE_PLUGIN_OPTIONS
 
     if any(int(M) < 2 for M in sizes):
         return "--sizes: expected integers >= 2"
@@ -41,15 +39,15 @@ def check_settings(sizes: Sequence[int], cases: Sequence[str], budget: float) ->
         kind, _, what = case.partition(":")
         if kind not in CASE_KINDS:
             return f"--cases: unknown case {case!r}: expected <kind>:<what> with kind one of {', '.join(CASE_KINDS)}"
-        allowed = {"model": ("dss",), "lmi": ("block",), "sparse": SPARSE_SOLVERS}.get(kind)
+        allowed = {"model": ("dss",), "lmi": ("block",)}.get(kind)
         if allowed is not None and what not in allowed:
             return f"--cases: {case!r}: expected {kind}:<one of {', '.join(allowed)}>"
-        if kind == "condensed":
-            try:
-                for name in what.split("+"):
-                    check_solver_name(name)
-            except ControllerConfigError as exc:
-                return f"--cases: {case!r}: {exc}"
+        names = what.split("+")
+        if kind == "condensed" and not (names and set(names) <= set(PLUGIN_OPTIONS)):
+            return f"--cases: {case!r}: expected condensed:<plugins of {', '.join(PLUGIN_OPTIONS)}, joined by +>"
+        if kind == "sparse" and not (names[0] == "schur" and set(names[1:]) <= set(SPARSE_PLUGIN_OPTIONS)):
+            return (f"--cases: {case!r}: expected sparse:schur[+<plugins of {', '.join(SPARSE_PLUGIN_OPTIONS)}, "
+                    "joined by +>]")
     return None
 
 
@@ -62,21 +60,24 @@ def expand_record(rec: dict) -> list[dict]:
     """Give each timed formulation its own record (``label``).
 
     A ``condensed:...`` child measures the controller and the bare QP of each plugin on
-    the same loop; they become ``condensed/controller`` and ``condensed/qp:<plugin>``
-    (build time = condensing + that plugin's setup, peak RSS of the shared child).
+    the same loop; they become ``condensed/controller`` and ``condensed/qp:<plugin>``; a
+    ``sparse:schur+...`` child the sparse controller (``sparse/qp:schur``) and each bare
+    plugin (``sparse/qp:<plugin>``); build time = the controller's + that plugin's setup,
+    peak RSS of the shared child.
     """
     kind, _, what = rec["case"].partition(":")
     base = dict(rec)
     bare = base.pop("bare_qp", None)
-    if kind != "condensed":
-        base["label"] = {"sparse": f"sparse/qp:{what}", "model": "model/dss"}.get(kind, f"lmi/{what}")
+    names = what.split("+")
+    if kind not in ("condensed", "sparse"):
+        base["label"] = {"model": "model/dss"}.get(kind, f"lmi/{what}")
         return [base]
-    base["label"] = "condensed/controller"
+    base["label"] = "condensed/controller" if kind == "condensed" else "sparse/qp:schur"
     out = [base]
-    for name in (bare.keys() if bare else what.split("+")):
+    for name in (bare.keys() if bare else names[1:] if kind == "sparse" else names):
         r = {k: v for k, v in rec.items() if k in ("M", "n_states", "topology", "scheme", "case", "skipped",
                                                   "error", "peak_rss_mb", "nz", "n_rows", "Tsim", "steps")}
-        r["label"] = f"condensed/qp:{name}"
+        r["label"] = f"{kind}/qp:{name}"
         if bare and name in bare:
             b = bare[name]
             r.update(build_time=rec["build_time"] + b["setup_time"], step=b["step"], step_cpu=b["step_cpu"],

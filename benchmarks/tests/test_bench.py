@@ -105,25 +105,19 @@ def test_cli_refuses_bad_settings_before_work(module, args, field, tmp_path):
 
 
 def test_bench_solvers_cold_column_is_a_fresh_instance(monkeypatch):
-    """Each cold solve runs on a newly built casadi.conic instance; the warm one is never reset."""
+    """Each cold solve runs on a newly built casadi.conic instance; the warm one is built once
+    and its answers equal the controller's verified inputs."""
     import benchmarks.solvers as solvers
-    from pnsmpc.qp import backend
 
-    built, resets = [], []
+    built = []
 
-    class Counting(backend.ConicBackend):
+    class Counting(solvers.BareConic):
         def __init__(self, *a, **k):
             super().__init__(*a, **k)
             built.append(self)
 
-        def reset(self):
-            resets.append(self)
-            super().reset()
-
-    monkeypatch.setattr(backend, "ConicBackend", Counting)
-    monkeypatch.setattr(solvers, "PLUGINS", ("daqp",))
-    (row,) = solvers.bench_solvers(repeats=2)
-    assert row["qp_steps"] >= 5
-    n_bench = 1 + 2 * row["qp_steps"]  # the bench's: one warm instance, then one per cold solve (built last)
-    assert len(built) >= n_bench and len(set(map(id, built[-n_bench:]))) == n_bench
-    assert not [b for b in resets if any(b is c for c in built[-n_bench:])]
+    monkeypatch.setattr(solvers, "BareConic", Counting)
+    (row,) = solvers.bench_solvers(repeats=2, plugins=("daqp",))
+    assert row["qp_steps"] >= 5 and row["failures"] == 0 and row["max_input_difference"] <= 1e-8
+    assert len(built) == 1 + 2 * row["qp_steps"]  # one warm instance, then one per cold solve
+    assert len(set(map(id, built))) == len(built)

@@ -128,22 +128,24 @@ def _layout(pb: MpcProblem) -> tuple[list[int], list[int], int]:
 def _assemble(pb: MpcProblem, iu: list[int], ix: list[int], nz: int):
     """H, C, bounds and the maps theta -> g, theta -> d (theta = (x0, load))."""
     n, m, N, p = pb.n, pb.m, pb.N, pb.p
-    A, B = sp.csr_matrix(pb.A), sp.csr_matrix(pb.B)
+    A, B, L, Ex, Eu = (sp.csr_matrix(M) for M in (pb.A, pb.B, pb.L, pb.Ex, pb.Eu))  # each converted once
+    Q2, R2 = 2.0 * sp.csr_matrix(pb.Q), 2.0 * sp.csr_matrix(pb.R)
+    S2 = 2.0 * sp.csr_matrix(pb.S) if pb.terminal != "zero" else None
     eye = sp.identity(n, format="csr")
     blocks_C, blocks_H = [], []
     for k in range(N):
         if k > 0:
             blocks_C.append((k * n, ix[k], A))
         blocks_C.append((k * n, iu[k], B))
-        if k + 1 < N or pb.terminal != "zero":
+        if k + 1 < N or S2 is not None:
             blocks_C.append((k * n, ix[k + 1], -eye))
     C = _place(blocks_C, (N * n, nz))
     for k in range(N):
-        blocks_H.append((iu[k], iu[k], 2.0 * sp.csr_matrix(pb.R)))
+        blocks_H.append((iu[k], iu[k], R2))
         if k > 0:
-            blocks_H.append((ix[k], ix[k], 2.0 * sp.csr_matrix(pb.Q)))
-    if pb.terminal != "zero":
-        blocks_H.append((ix[N], ix[N], 2.0 * sp.csr_matrix(pb.S)))
+            blocks_H.append((ix[k], ix[k], Q2))
+    if S2 is not None:
+        blocks_H.append((ix[N], ix[N], S2))
     H = _place(blocks_H, (nz, nz))
     lb, ub = np.full(nz, -np.inf), np.full(nz, np.inf)
     for k in range(N):
@@ -151,14 +153,13 @@ def _assemble(pb: MpcProblem, iu: list[int], ix: list[int], nz: int):
         if k > 0:
             lb[ix[k]:ix[k] + n], ub[ix[k]:ix[k] + n] = pb.x_lower, pb.x_upper
     # g = G_l load;  d = D_x x0 + D_l load
-    Ex, Eu, L = sp.csr_matrix(pb.Ex), sp.csr_matrix(pb.Eu), sp.csr_matrix(pb.L)
-    g_blocks = [(iu[k], 0, -2.0 * sp.csr_matrix(pb.R) @ Eu) for k in range(N)]
-    g_blocks += [(ix[k], 0, -2.0 * sp.csr_matrix(pb.Q) @ Ex) for k in range(1, N)]
-    if pb.terminal != "zero":
-        g_blocks.append((ix[N], 0, -2.0 * sp.csr_matrix(pb.S) @ Ex))
+    RE, QE = -(R2 @ Eu), -(Q2 @ Ex)
+    g_blocks = [(iu[k], 0, RE) for k in range(N)] + [(ix[k], 0, QE) for k in range(1, N)]
+    if S2 is not None:
+        g_blocks.append((ix[N], 0, -(S2 @ Ex)))
     G_l = _place(g_blocks, (nz, p))
     D_x = _place([(0, 0, -A)], (N * n, n))
-    last = (Ex - L) if pb.terminal == "zero" else -L
+    last = (Ex - L) if S2 is None else -L
     D_l = _place([(k * n, 0, -L) for k in range(N - 1)] + [((N - 1) * n, 0, last)], (N * n, p))
     return H, C, lb, ub, G_l, D_x, D_l
 

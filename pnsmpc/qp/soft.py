@@ -270,6 +270,10 @@ class SoftQp:
                 z = np.clip(sol.z[:nz], self.qp.lbz, self.qp.ubz)
                 return SoftSolution(True, z, float(sol.z[nz:].max(initial=0.0)), True, sol.kkt,
                                     np.maximum(sol.lam_a, 0.0), sol)
+        return self.fallback(theta)
+
+    def fallback(self, theta: np.ndarray) -> SoftSolution:
+        """The same soft problem by Clarabel (:class:`SparseSoftQp`; not verified)."""
         return self._sparse(False).solve(self.qp.gradient(theta), np.zeros(0), *self.qp.row_bounds(theta))
 
     def violation_bound(self, theta: np.ndarray, lam_rows: np.ndarray) -> float:
