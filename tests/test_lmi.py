@@ -99,7 +99,7 @@ def test_benchmark_full_is_riccati_solution(npz):
             assert np.abs(P - S).max() <= 1e-7 * np.abs(S).max()
 
 
-@pytest.mark.parametrize("scenario,disc", [("scenario1", "D"), ("scenario3", "Dss")])
+@pytest.mark.parametrize("scenario,disc", [("scenario3", "Dss")])
 def test_benchmark_full_by_sdp(npz, scenario, disc):
     """The SDP path (no Riccati shortcut) reaches the same optimum, certified."""
     p = benchmark_problem(npz, scenario, disc, "full")

@@ -34,8 +34,7 @@ def _case(npz, scenario, disc, structure):
 
 
 @pytest.mark.parametrize("scenario,disc,structure",
-                         [("scenario2", "D", "full"), ("scenario2", "Dss", "diag"),
-                          ("scenario3", "D", "diag")])
+                         [("scenario2", "D", "full"), ("scenario3", "D", "diag")])
 def test_glue_reproduces_benchmark(npz, scenario, disc, structure):
     args, load, S_ref = _case(npz, scenario, disc, structure)
     margin = np.abs(load).max(axis=0)

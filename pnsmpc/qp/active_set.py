@@ -52,12 +52,19 @@ class AffineLaw:
     source: np.ndarray
     sign: np.ndarray
 
+    def __post_init__(self) -> None:
+        self.unique = np.unique(self.source).size == self.source.size
+
     def multipliers(self, v: np.ndarray, nz: int, ng: int, ne: int) -> tuple[np.ndarray, np.ndarray]:
         """(lam_x, lam_a) in CasADi's convention from the law's value ``v = Pc @ theta1``."""
         lam = np.zeros(nz + ng + ne)
         lam[nz + ng:] = v[nz:nz + ne]
         if self.W:
-            np.add.at(lam, self.source, self.sign * v[v.shape[0] - len(self.W):])
+            lam_W = self.sign * v[v.shape[0] - len(self.W):]
+            if self.unique:
+                lam[self.source] = lam_W
+            else:  # both sides of one constraint (lower = upper bound) in W
+                np.add.at(lam, self.source, lam_W)
         return lam[:nz], lam[nz:]
 
 
