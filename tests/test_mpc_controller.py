@@ -174,3 +174,13 @@ def test_generic_problem_any_size():
             np.testing.assert_allclose(got.u, clar.step(x, load).u, atol=1e-7, rtol=0)
         else:
             assert got.status != "optimal"
+
+
+def test_controller_paths_are_step_paths():
+    # every path the centralized controllers report is one of the StepPath Literal's values
+    from pnsmpc.control import centralized
+    from pnsmpc.control.protocol import PATHS
+
+    assert set(centralized.PATHS) <= set(PATHS) and "sparse_schur" in PATHS
+    fast = CentralizedMpc(scenario2())
+    assert set(fast.path_counts) == set(centralized.PATHS)

@@ -101,7 +101,7 @@ def test_laws_on_the_index_map_equal_the_dense_laws():
         np.testing.assert_allclose(a.Pc, b.Pc, rtol=0, atol=1e-12)
 
 
-def test_conic_plugin_is_built_at_the_first_qp_solve(monkeypatch):
+def test_daqp_is_built_at_the_first_qp_solve(monkeypatch):
     net = synthetic_network(6, "ring_chords", seed=2, Tsim=20)
     mod = discretize(continuous_model(net), "Dss", net.Ts)
     pb = MpcProblem.for_power_network(mod.A, mod.B, mod.L, theta_max=net.theta_max, u_max=net.u_max, N=6)
@@ -122,5 +122,6 @@ def test_conic_plugin_is_built_at_the_first_qp_solve(monkeypatch):
     backend = ctrl.qp_solver._backend
     assert backend is not None and ctrl.backend is backend
     ctrl.reset()
-    assert ctrl.qp_solver._backend is backend  # reset keeps the instance (a fresh one for qpOASES only)
+    assert ctrl.qp_solver._backend is backend  # reset keeps the instance, forgets its warm start
+    assert backend._warm is None
     assert ctrl.step(x, load).path == "qp"

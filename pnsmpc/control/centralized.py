@@ -106,6 +106,7 @@ class CentralizedMpc:
         self._Eb, self._eb = Eb[np.isfinite(eb)], eb[np.isfinite(eb)]
         self._sizes = (pb.n, pb.p, pb.m, pb.N)
         self.socp = EllipsoidSocp(self.condensed) if problem.terminal == "ellipsoid" else None
+        self._level = problem.level * (1.0 + TERMINAL_LEVEL_RTOL)  # x(N) inside X_f up to this
         self._soft: SoftQp | None = None
         self.tol_verify = float(tol)
         if self.qp.nz + self.qp.ng + self.qp.ne <= SOFT_VERIFIED_MAX_VARIABLES:
@@ -144,8 +145,7 @@ class CentralizedMpc:
         z, path = sol.z, sol.path
         extras = {"polished": sol.extras["polished"], "kkt": sol.kkt}
         mult = {"lam_x": sol.lam_x, "lam_a": sol.lam_a}
-        if self.socp is not None and self.socp.terminal_value(z, theta) \
-                > self.problem.level * (1.0 + TERMINAL_LEVEL_RTOL):
+        if self.socp is not None and self.socp.terminal_value(z, theta) > self._level:
             res = self.socp.solve(theta)
             if not res.ok:
                 reason = "infeasible" if "infeas" in res.status.lower() else "solver_failed"

@@ -380,8 +380,9 @@ def box_qp_kkt_residual(H, C, lb, ub, z, nu, mu, g, d, *, CT=None) -> float:
 
 
 class SchurWorkingSet:
-    """The working set of a dual active-set method (here and in :mod:`pnsmpc.qp.soft_dual`). Active bounds (bounded positions ks), their columns Yb = (K0^-1 E_W) at the bounded
-    rows, the inverse of the Schur complement S_W = Yb[ks] (updated by bordering), multipliers."""
+    """The working set of the dual active-set method: active bounds (bounded positions ks),
+    their columns Yb = (K0^-1 E_W) at the bounded rows, the inverse of the Schur complement
+    S_W = Yb[ks] (updated by bordering), multipliers."""
 
     def __init__(self, nb: int) -> None:
         self.ks: list[int] = []

@@ -88,8 +88,9 @@ class VerifiedQpSolver:
         t0 = time.perf_counter()
         theta1 = np.concatenate((theta, _ONE))
         theta_max = float(np.maximum.reduce(np.abs(theta1)))
+        evaluate = self.map.evaluate
         for law in self.map.recent_laws(self.max_law_tries):
-            v, worst = self.map.evaluate(law, theta1, theta_max)
+            v, worst = evaluate(law, theta1, theta_max)
             if worst <= self.tol:
                 self.map.touch(law.W)  # only a set that answered moves to the front
                 return self._found(law, v, worst, "active_set_map", t0, {})
