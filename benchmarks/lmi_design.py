@@ -123,3 +123,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"{r['wall_time']:7.3f} {r['cpu_time']:7.3f} {r['logdet']:12.6f} "
               f"{r['lyapunov_residual']:9.1e} {r['status']}")
     return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
