@@ -74,4 +74,4 @@ def test_unsupported_mpc_for_a_controller_is_a_usage_error(tmp_path, capsys):
     assert rc == 2 and err.count("\n") == 1 and "Traceback" not in err
     assert not out.exists()
     assert factory.supported_mpc("jacobi") == ("zero", "diag")
-    np.testing.assert_equal(sorted(factory.DISTRIBUTED_KINDS)[:3], ["admm", "decentralized", "jacobi"])
+    assert {"admm", "decentralized", "jacobi", "pnp-dempc", "agc"} == set(factory.DISTRIBUTED_KINDS)
