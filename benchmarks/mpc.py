@@ -1,21 +1,26 @@
-"""Per-step timing of the centralized MPC controllers on one closed loop.
+"""Per-step timing of the centralized MPC controllers on the states of one closed loop.
 
-``python -m benchmarks.mpc [--scenario scenario2] [--disc D] [--mpc MPCzero]``
+``python -m benchmarks.mpc [--scenario scenario2] [--disc D] [--mpc MPCzero] [--passes 3]``
 
-The closed loop is driven by the fast controller; at every step the same (x, load) is
-also given to
+The closed loop is run once by the fast controller; its (x, load) at every step are the
+*questions*. Each method then answers all the questions in a pass of its own (the methods
+take turns, ``--passes`` rounds), so one method's work does not flush another's caches:
 
 * the *floor* of any explicit-law step of that size: ``theta = (x, load)``,
   ``z = K theta + k`` and the feasibility check ``min(G theta + g) >= 0`` with numpy, K, k,
-  G, g the controller's current law (z and the slacks of all rows);
+  G, g the law the controller used at that step (z and the slacks of all rows);
+* the controller itself (reset before each pass: it meets the questions in the loop's
+  order, so its cache and paths are those of the loop);
 * the bare DAQP call on the controller's QP (``casadi.conic``, no Python around it but the
   call);
 * the cvxpy + Clarabel baseline (built once, parameterized) and Opti + qpOASES through
   ``to_function`` (``tests/support``).
 
-Inputs are compared too, so the timing is of equal answers; the ratios are of medians in
-this one run. Run as a command it sets ``OPENBLAS_NUM_THREADS=1`` unless already set (the
-matrices are small; BLAS threads only add noise).
+A step's time is its fastest over the passes (the machine is shared); the table gives the
+median, p95 and max over the steps and the ratios of the medians, all from this one run.
+Inputs are compared too, so the timing is of equal answers. Run as a command it sets
+``OPENBLAS_NUM_THREADS=1`` unless already set (the matrices are small; BLAS threads only
+add noise).
 """
 
 from __future__ import annotations
@@ -42,65 +47,81 @@ __all__ = ["CONTROLLERS", "bench_mpc", "bench_variant", "main", "scenario_proble
 CONTROLLERS = ("controller", "cvxpy_clarabel", "opti_qpoases")
 
 
-def _floor(ctrl):
-    """The floor step of the controller's current law (module docstring): (x, load) -> ok."""
+def _floor_law(ctrl) -> tuple[np.ndarray, ...]:
+    """K, k, G, g of the law the controller used last (module docstring)."""
     law = ctrl.map.recent_laws(1)[0]
     nz, c0, r = ctrl.qp.nz, ctrl.qp.nz + ctrl.qp.ne, ctrl.qp.rows.count
-    K, k = law.Pc[:nz, :-1].copy(), law.Pc[:nz, -1].copy()
-    G, g = law.Pc[c0:c0 + r, :-1].copy(), law.Pc[c0:c0 + r, -1].copy()
-
-    def step(x, load):
-        theta = np.concatenate((x, load))
-        z = K @ theta + k
-        return (G @ theta + g).min() >= 0.0, z
-
-    return step
+    return (law.Pc[:nz, :-1].copy(), law.Pc[:nz, -1].copy(), law.Pc[c0:c0 + r, :-1].copy(),
+            law.Pc[c0:c0 + r, -1].copy())
 
 
-def bench_mpc(problem: MpcProblem, plant_A, plant_B, plant_L, loads: np.ndarray) -> dict:
+def _floor_step(law, x, load) -> tuple[bool, np.ndarray]:
+    K, k, G, g = law
+    theta = np.concatenate((x, load))
+    z = K @ theta + k
+    return (G @ theta + g).min() >= 0.0, z
+
+
+def _timed(answer, questions) -> tuple[list[float], list]:
+    """Wall time of ``answer(i, x, load)`` on every question, and its answers."""
+    times, out = [], []
+    for i, (x, load) in enumerate(questions):
+        t0 = time.perf_counter()
+        out.append(answer(i, x, load))
+        times.append(time.perf_counter() - t0)
+    return times, out
+
+
+def bench_mpc(problem: MpcProblem, plant_A, plant_B, plant_L, loads: np.ndarray, passes: int = 3) -> dict:
     """Median/p95/max wall time per step (microseconds) of the floor, the controller, bare
-    DAQP, cvxpy + Clarabel and Opti on one loop, and the ratios of the medians."""
+    DAQP, cvxpy + Clarabel and Opti on the questions of one loop, and the ratios of the medians."""
     from benchmarks.solvers import condensed_conic
     from pnsmpc.control.centralized import CentralizedMpc
     from tests.support.cvxpy_reference import ClarabelMpc
     from tests.support.opti_reference import OptiReferenceMpc
 
     fast = CentralizedMpc(problem)
+    questions, steps, laws = [], [], []
+    x = np.zeros(problem.n)
+    for load in loads:  # the loop: its states are the questions
+        questions.append((x, load))
+        st = fast.step(x, load)
+        steps.append(st)
+        laws.append(_floor_law(fast) if st.path == "active_set_map" else None)
+        x = plant_A @ x + plant_B @ st.u + plant_L @ load
     _, bare = condensed_conic(fast.qp, "daqp")
     others = {"cvxpy_clarabel": ClarabelMpc(problem), "opti_qpoases": OptiReferenceMpc(problem, solver="qpoases")}
-    times = {"floor": [], "controller": [], "bare_daqp": [], **{k: [] for k in others}}
-    max_du = {k: 0.0 for k in others}
-    floor_z = 0.0
-    x = np.zeros(problem.n)
-    for load in loads:
-        floor = _floor(fast)  # the law of the last step (the one this step will most likely use)
-        t0 = time.perf_counter()
-        _, z_floor = floor(x, load)
-        times["floor"].append(time.perf_counter() - t0)
-        st = fast.step(x, load)
-        times["controller"].append(st.solve_time)
-        if st.path == "active_set_map":
-            floor_z = max(floor_z, float(np.abs(z_floor[:problem.m] - st.u).max()))
-        theta = np.concatenate((x, load))
-        t0 = time.perf_counter()
-        bare(theta)
-        times["bare_daqp"].append(time.perf_counter() - t0)
-        for name, ctrl in others.items():
-            t0 = time.perf_counter()
-            other = ctrl.step(x, load)
-            times[name].append(time.perf_counter() - t0)
-            if other.status == "optimal":
-                max_du[name] = max(max_du[name], float(np.abs(other.u - st.u).max()))
-        x = plant_A @ x + plant_B @ st.u + plant_L @ load
-    out = {name: step_stats_us(t) for name, t in times.items()}
+
+    def controller(i, x, load):
+        if i == 0:
+            fast.reset()
+        return fast.step(x, load)
+
+    methods = {"floor": lambda i, x, load: _floor_step(laws[i], x, load) if laws[i] is not None else None,
+               "controller": controller, "bare_daqp": lambda i, x, load: bare(np.concatenate((x, load))),
+               **{name: (lambda i, x, load, c=c: c.step(x, load)) for name, c in others.items()}}
+    best = {name: np.full(len(questions), np.inf) for name in methods}
+    answers = {}
+    for _ in range(passes):
+        for name, answer in methods.items():
+            times, answers[name] = _timed(answer, questions)
+            best[name] = np.minimum(best[name], times)
+    on_law = [i for i, law in enumerate(laws) if law is not None]
+    best["floor"] = best["floor"][on_law]  # the floor exists where the controller used a cached law
+    out = {name: step_stats_us(t) for name, t in best.items()}
     med = out["controller"]["median_us"]
     out["ratios"] = {"controller/floor": med / out["floor"]["median_us"],
-                     **{f"{name}/controller": out[name]["median_us"] / med
-                        for name in ("bare_daqp", *others)}}
-    out["max_input_difference"] = {"floor (same law)": floor_z, **max_du}
+                     **{f"{name}/controller": out[name]["median_us"] / med for name in ("bare_daqp", *others)}}
+    out["max_input_difference"] = {
+        "floor (same law)": max((float(np.abs(answers["floor"][i][1][:problem.m] - steps[i].u).max()) for i in on_law),
+                                default=0.0),
+        "controller (replayed)": max(float(np.abs(a.u - s.u).max()) for a, s in zip(answers["controller"], steps, strict=True)),
+        **{name: max((float(np.abs(a.u - s.u).max()) for a, s in zip(answers[name], steps, strict=True) if a.status == "optimal"),
+                     default=0.0) for name in others}}
     out["path_counts"] = {k: v for k, v in fast.path_counts.items() if v}
     out["status_counts"] = dict(fast.status_counts)
     out["solver"] = fast.solver_name
+    out["passes"] = passes
     return out
 
 
@@ -153,13 +174,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--scenario", default="scenario2", choices=["scenario1", "scenario2", "scenario3"])
     ap.add_argument("--disc", default="D", choices=["D", "Dss"])
     ap.add_argument("--mpc", default="MPCzero", choices=["MPCzero", "MPCfull", "MPCdiag"])
+    ap.add_argument("--passes", type=int, default=3, help="rounds in which every method answers every question")
     args = ap.parse_args(argv)
+    if args.passes < 1:
+        ap.error(f"--passes: expected an integer >= 1, found {args.passes}")
     pb, A, B, L, loads = scenario_problem(args.scenario, args.disc, args.mpc)
     with native_stdout_silenced():
-        res = bench_mpc(pb, A, B, L, loads)
+        res = bench_mpc(pb, A, B, L, loads, args.passes)
     print(f"{args.scenario} {args.disc}_{args.mpc}, N = {pb.N}, {loads.shape[0]} steps, QP solver {res['solver']}, "
           f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, load average "
-          f"{os.getloadavg()[0]:.1f}; times per step in microseconds")
+          f"{os.getloadavg()[0]:.1f}; fastest of {res['passes']} passes per step, in microseconds")
     print(f"{'':24s}{'median':>10s}{'p95':>10s}{'max':>10s}")
     for name in ("floor", "controller", "bare_daqp", "cvxpy_clarabel", "opti_qpoases"):
         s = res[name]
