@@ -1,73 +1,39 @@
 """Cooperative distributed MPC: the centralized P^N solved by consensus ADMM.
 
-Partition (Dss, :mod:`pnsmpc.distributed.partition`): area i's predictions depend on its
-own ``x_i, u_i, dP_L_i`` and on its neighbours' angle trajectories ``theta_j(0..N-1)``.
-The cost and the constraints of P^N are sums of per-area terms, so P^N is::
+Area i's local problem is its part of P^N (:func:`pnsmpc.distributed.common.local_problem`)
+in which its copies ``v_ij`` of the neighbours' predicted angles theta_j(1..N-1) are
+decisions (the exogenous input ``w(1..N-1)``; ``w(0)`` is the neighbours' measured angles,
+sent once per step), plus the ADMM penalty on its own angles and its copies. Consensus ADMM
+with one global angle trajectory ``tbar_j`` per area, owned by area j, and scaled duals;
+per iteration:
 
-    min sum_i f_i(u_i, v_i)   s.t.  v_ij = theta_j(1..N-1)   for every tie (i, j)
-
-where ``v_ij`` is area i's copy of neighbour j's predicted angles (theta_j(0) is measured
-and sent once per step) and f_i is area i's local MPC (:mod:`pnsmpc.distributed.local_qp`)
-with v_i as exogenous input. Consensus ADMM (Boyd et al. 2011, section 7.2; the scheme of
-``SamuelMallick/distributed-mpc-reinforcement-learning`` and ``OptCon/dmpc_scalability``)
-with one global angle trajectory ``tbar_j`` per area, owned by area j, and scaled duals:
-
-1. every area solves its local QP with the penalty ``rho/2 |own angles - tbar_i + w_ii|^2
-   + rho/2 sum_j |v_ij - tbar_j + w_ij|^2`` (one affine law, factorized once: the
-   penalty Hessian is constant);
+1. every area solves its local QP at the current targets (one verified solve; the penalty
+   Hessian is constant, so one affine law usually answers);
 2. area i sends ``v_ij + w_ij`` to neighbour j (N-1 floats); area j averages its own
    angles and the received copies into the new ``tbar_j`` and sends it back (N-1 floats);
 3. duals ``w += copy - tbar``.
 
 It stops when the primal residual ``max |copy - tbar|`` and the dual residual
-``max |tbar - tbar_previous|`` (the ADMM dual residual divided by rho; both in radians)
-are both below their tolerances, or after ``max_iterations``; ``extras["stop"]`` says which.
-The stopping test is a max over the areas' two local residuals (an all-reduce of two
-floats per area and iteration, counted in ``extras["reduction_floats"]``; the data of the
-iterates only ever travel between neighbours, through the mailbox). Warm start: the
-previous step's ``tbar`` and duals shifted by one sample.
+``max |tbar - tbar_previous|`` (both in radians) meet their tolerances, or after
+``max_iterations``; ``extras["stop"]`` says which. The stopping test is a max over the
+areas' two local residuals (an all-reduce of two floats per area and iteration, counted in
+``extras["reduction_floats"]``); the iterates travel only between neighbours, through the
+mailbox. Warm start: the previous step's ``tbar`` and duals shifted by one sample. An area
+without ties solves its own problem (its consensus is with itself).
 
-Status: ``"optimal"`` only when both tolerances were met AND every local QP solve of the
-step was verified (affine law checked, or the active set of a DAQP solve polished and
-checked); otherwise ``"solver_failed"`` with ``extras["reason"]`` (``"max_iterations"``
-or ``"local_qp_failed"``), and an area without a verified plan applies its equilibrium
-input clipped to its bounds. As in the centralized controller, a load whose equilibrium
-input ``u_i^O = dP_L_i`` lies outside an area's bound makes P^N infeasible: status
-``"infeasible_load"`` (checked locally by each area; the iteration still runs and gives
-the inputs), ``extras["reason"]`` naming the areas. ``u`` is always within bounds.
+Status: ``"optimal"`` only when both tolerances were met and every local solve of the step
+was verified; otherwise ``"solver_failed"`` with ``extras["reason"]`` (``"max_iterations"``
+or ``"local_qp_failed"``), and an area without a verified plan applies its equilibrium input
+clipped to its bounds. A load whose equilibrium input ``u_i^O = dP_L_i`` lies outside an
+area's bound makes P^N infeasible: status ``"infeasible_load"`` (checked locally by each
+area), ``extras["reason"]`` naming the areas. ``u`` is always within bounds.
 
-Events (plug-and-play): :meth:`AdmmMpc.handle_event`, see :mod:`pnsmpc.distributed.admm_events`.
-
-Terminal ingredients
---------------------
-``zero``: x_i(N) = x_i^O in each local QP (separable, exactly the centralized MPCzero).
-
-``diag``: the block-diagonal ``S = diag(S_i)`` and ``K = diag(K_i)`` of the certified
-MPCdiag design (:func:`pnsmpc.mpc.terminal.terminal_design`), terminal cost
-``|x_i(N)-x_i^O|^2_{S_i}`` in each local QP and LOCAL terminal sets
-``X_i(c_i) = {d_i : d_i'S_i d_i <= c_i}`` whose levels satisfy ``sum_i c_i <= 1`` (initially
-``c_i = level/M``; level 1 for the MPCdiag design; with the area-by-area synthesis of
-:mod:`pnsmpc.mpc.distributed_terminal`, its ``network_level``, and "1" below reads
-"network_level"). Argument: (a) the product of the local sets lies in the network's
-certified terminal set ``X_f = {d : d'Sd <= 1}`` because ``d'Sd = sum_i d_i'S_i d_i <=
-sum_i c_i <= 1``; on X_f the design certifies the constraints and the decrease
-``V(d+) <= V(d) - l(d, Kd)``, ``V(d) = d'Sd``, ``d+ = (A+BK) d``. (b) After a step with
-terminal states ``d_i`` (``d_i'S_i d_i <= c_i``), area i updates its level locally::
-
-    c_i <- c_i + |d_i+|^2_{S_i} - |d_i|^2_{S_i},  d_i+ = (A_ii + b_i K_i) d_i + sum_j a_ij d_theta_j
-
-(it needs only its neighbours' terminal angles: one float per neighbour and step). Then
-``sum_i c_i`` does not increase, since ``sum_i |d_i+|^2_{S_i} = V(d+) <= V(d)``, so the
-product of the local sets stays inside X_f; and ``|d_i+|^2_{S_i} <= c_i(new)`` exactly
-when ``|d_i|^2_{S_i} <= c_i(old)``, so the shifted plan with the tail u_i = u_i^O + K_i d_i
-is feasible for the new local sets: recursive feasibility and the usual MPC Lyapunov
-argument carry over from MPCdiag (for a constant load and an exactly solved P^N; ADMM's
-inexactness is reported by the status, not hidden). This is the distributed analogue of
-MPCdiag (compare the time-varying local terminal sets of Conte, Jones, Morari & Zeilinger
-2016); its P^N is MPCdiag with X_f restricted to the product set, so it equals the
-centralized MPCdiag whenever the terminal constraints are inactive. A local QP whose
-ellipsoid is active is solved through its scalar multiplier
-(:meth:`LocalSolver.solve_ellipsoid`, verified).
+Terminal ingredients: ``zero`` (x_i(N) = x_i^O, exactly the centralized MPCzero) or ``diag``
+(the block-diagonal S_i, K_i of a certified design, terminal cost ``|x_i(N)-x_i^O|^2_{S_i}``
+and local terminal sets ``{d_i'S_i d_i <= c_i}`` with ``sum_i c_i`` at most the network's
+level, the levels updated locally after each step; the argument that this keeps the
+network's terminal set invariant is in ``docs/theory/admm.md``). Events:
+:meth:`AdmmMpc.handle_event` (:mod:`pnsmpc.distributed.admm_events`).
 """
 
 from __future__ import annotations
@@ -80,24 +46,27 @@ import numpy as np
 import scipy.linalg
 
 from pnsmpc.distributed.common import (
-    LocalSettings,
     check_measurement,
+    clipped_equilibrium,
     distributed_spec,
+    dss_blocks,
     equilibrium_outside,
-    local_settings,
+    local_problem,
     make_mailbox,
     shift,
     step_result,
 )
-from pnsmpc.distributed.local_qp import LocalModel, LocalSolver, build_local_qp
 from pnsmpc.distributed.mailbox import Mailbox
-from pnsmpc.distributed.partition import AreaBlocks, partition_dss
 from pnsmpc.errors import ControllerConfigError
 from pnsmpc.model.discretize import DiscreteModel
-from pnsmpc.network.layout import STATES_PER_AREA as NX
+from pnsmpc.model.partitioned import AreaBlocks, PartitionedModel
+from pnsmpc.mpc.condensed import build_condensed
+from pnsmpc.mpc.socp import CondensedSolver
+from pnsmpc.network.layout import STATES_PER_AREA, THETA
 from pnsmpc.network.network import Network
+from pnsmpc.settings import VERIFY_TOL
 
-__all__ = ["AdmmOptions", "AdmmArea", "AdmmMpc"]
+__all__ = ["AdmmArea", "AdmmMpc", "AdmmOptions", "area_terminal"]
 
 TERMINAL_SYNTHESES = ("centralized", "distributed")
 GUARANTEES = {
@@ -115,12 +84,12 @@ def area_terminal(design, network: Network) -> tuple[list, list, float]:
     :class:`pnsmpc.mpc.distributed_terminal.DistributedTerminal` (dicts by area id,
     ``network_level``).
     """
-    M = network.n_areas
+    nx = STATES_PER_AREA
     if isinstance(design.S, dict):
         ids = network.area_ids
         return ([np.asarray(design.S[a], float) for a in ids],
-                [np.asarray(design.K[a], float).reshape(NX) for a in ids], float(design.network_level))
-    rows = [slice(NX * i, NX * (i + 1)) for i in range(M)]
+                [np.asarray(design.K[a], float).reshape(nx) for a in ids], float(design.network_level))
+    rows = [slice(nx * i, nx * (i + 1)) for i in range(network.n_areas)]
     return ([design.S[r, r] for r in rows], [design.K[i, r] for i, r in enumerate(rows)], float(design.level))
 
 
@@ -137,20 +106,20 @@ class AdmmOptions:
     max_iterations : int
     tol : float
         Verification tolerance of every local QP solve.
-    relaxation : float
-        Over-relaxation alpha in (0, 2) (Boyd et al. 2011, section 3.4.3): the averaging and
-        dual steps use ``alpha * x + (1 - alpha) * tbar_previous``; 1 is plain ADMM.
     terminal_synthesis : {"centralized", "distributed"}
         ``diag`` only: block-diagonal S, K from the whole network's LMI
         (:func:`pnsmpc.mpc.terminal.terminal_design`) or from the area-by-area synthesis
         :func:`pnsmpc.mpc.distributed_terminal.distributed_terminal`.
+    relaxation : float
+        Over-relaxation alpha in (0, 2) (Boyd et al. 2011, section 3.4.3): the averaging and
+        dual steps use ``alpha * x + (1 - alpha) * tbar_previous``; 1 is plain ADMM.
     """
 
     rho: float = 1000.0
     eps_primal: float = 1e-5
     eps_dual: float = 1e-5
     max_iterations: int = 100
-    tol: float = 1e-8
+    tol: float = VERIFY_TOL
     terminal_synthesis: str = "centralized"
     relaxation: float = 1.0
 
@@ -173,43 +142,33 @@ class AdmmOptions:
 class AdmmArea:
     """Area i's part of the ADMM: its local QP, its consensus angles and its duals.
 
-    Decision ``y = (u_i(0..N-1), v_i)`` with ``v_i[r] = `` copy of neighbour r's
-    theta(1..N-1); parameter ``p = (x_i(0), dP_L_i, theta_nbr(0), targets)``.
+    Decisions ``y = (u_i(0..N-1), w(1..N-1))``, ``w(k)[r]`` the copy of neighbour r's
+    theta(k); parameter ``p = (x_i(0), dP_L_i, theta_nbr(0), targets)``, the targets being
+    ``tbar_i - w_own`` (N-1) then ``nbar_r - w_nb_r`` for each neighbour r (N-1 each).
     """
 
-    def __init__(self, blocks: AreaBlocks, settings: LocalSettings, rho: float, tol: float,
-                 S: np.ndarray | None, K: np.ndarray | None, level: float, relaxation: float = 1.0) -> None:
-        self.index, self.neighbours = blocks.index, blocks.neighbours
-        self.relaxation = float(relaxation)
-        self.blocks = blocks
-        N, d = settings.N, len(blocks.neighbours)
+    def __init__(self, index: int, blocks: AreaBlocks, network: Network, options: AdmmOptions,
+                 S: np.ndarray | None, K: np.ndarray | None, level: float) -> None:
+        self.index, self.blocks, self.neighbours = index, blocks, blocks.neighbours
+        self.relaxation = float(options.relaxation)
+        N, d = network.mpc.N, len(blocks.neighbours)
         n1 = N - 1
         self.N, self.d, self.n1 = N, d, n1
-        ny, npar = N + d * n1, 5 + d + (1 + d) * n1
-        Wy, Wp = np.zeros((N * d, ny)), np.zeros((N * d, npar))
+        problem = local_problem(network, index, blocks.A_ii, blocks.B_i, blocks.L_i, blocks.theta_coupling(),
+                                S, level)
+        self.condensed = cq = build_condensed(problem, decide_w_from=1).with_parameters((1 + d) * n1)
+        self._t0 = STATES_PER_AREA + 1 + d  # first target entry in p
+        own = [cq.predicted(k, [THETA]) for k in range(1, N)]  # theta_i(k), k = 1..N-1
+        self._own_y, self._own_p = np.vstack([g for g, _ in own]), np.vstack([h for _, h in own])
+        copies = np.zeros((d * n1, cq.qp.nz))  # row r n1 + k - 1: the copy w(k)[r]
         for r in range(d):
-            Wp[r, 5 + r] = 1.0
-            for k in range(1, N):
-                Wy[k * d + r, N + r * n1 + k - 1] = 1.0
-        self._t0 = 5 + d  # first target entry in p
-        npen = (1 + d) * n1
-        Cx = np.zeros((npen, N * NX))
-        Cx[np.arange(n1), NX * np.arange(n1)] = 1.0  # theta_i(k), k = 1..N-1
-        Cy = np.zeros((npen, ny))
-        Cy[n1:, N:] = np.eye(d * n1)
-        Cp = np.zeros((npen, npar))
-        Cp[:, self._t0:] = -np.eye(npen)
-        model = LocalModel(A=blocks.A, b=blocks.b, l=blocks.l, E=blocks.a)
-        i = blocks.index
+            copies[r * n1 + np.arange(n1), N + np.arange(n1) * d + r] = 1.0
+        Gp = np.vstack((self._own_p, np.zeros((d * n1, cq.qp.nth))))
+        Gp[:, self._t0:] -= np.eye((1 + d) * n1)
+        self.condensed = cq = cq.add_cost(np.vstack((self._own_y, copies)), Gp, weight=options.rho)
+        self.solver = CondensedSolver(cq, tol=options.tol)
         self.S, self.K = S, K
-        self.qp = build_local_qp(model, N=N, q_diag=settings.q_diag, r=settings.r,
-                                 theta_max=settings.theta_max[i], u_max=settings.u_max[i], Wy=Wy, Wp=Wp,
-                                 terminal="zero" if S is None else "ellipsoid", S=S, rho=rho,
-                                 Cy=Cy, Cp=Cp, Cx=Cx)
-        self.solver = LocalSolver(self.qp, tol=tol)
-        self._own_y = self.qp.Xy[0:n1 * NX:NX]
-        self._own_p = self.qp.Xp[0:n1 * NX:NX]
-        self.p = np.zeros(npar)
+        self.p = np.zeros(cq.qp.nth)
         self.level0 = level
         self.reset()
 
@@ -224,19 +183,19 @@ class AdmmArea:
 
     def begin_step(self, x_i: np.ndarray, load_i: float) -> np.ndarray:
         """Set the local data; return the first message (theta_i(0), tbar_i), N floats."""
-        self.p[:NX] = x_i
-        self.p[NX] = load_i
+        self.p[:STATES_PER_AREA] = x_i
+        self.p[STATES_PER_AREA] = load_i
         if self.tbar is None:
-            self.tbar = np.full(self.n1, x_i[0])
+            self.tbar = np.full(self.n1, x_i[THETA])
         else:
             self.tbar = shift(self.tbar)
             self.w_own = shift(self.w_own)
             self.w_nb = shift(self.w_nb)
         self.ok = True
-        return np.concatenate(([x_i[0]], self.tbar))
+        return np.concatenate(([x_i[THETA]], self.tbar))
 
     def receive_first(self, r: int, payload: np.ndarray) -> None:
-        self.p[5 + r] = payload[0]
+        self.p[STATES_PER_AREA + 1 + r] = payload[0]
         self.nbar[r] = payload[1:]
 
     def local_solve(self) -> None:
@@ -244,13 +203,13 @@ class AdmmArea:
         p, t0, n1 = self.p, self._t0, self.n1
         p[t0:t0 + n1] = self.tbar - self.w_own
         p[t0 + n1:] = (self.nbar - self.w_nb).ravel()
-        ok, y, _ = self.solver.solve_terminal(p, self.S, self.level)
-        if not ok:
+        sol = self.solver.solve(p, self.level)
+        if not sol.found:
             self.ok = False
             return
-        self.y = y
-        self.own = self._own_y @ y + self._own_p @ p
-        self.copies = y[self.N:].reshape(self.d, n1)
+        self.y = sol.z
+        self.own = self._own_y @ self.y + self._own_p @ p
+        self.copies = self.y[self.N:].reshape(n1, self.d).T
 
     def outgoing_copies(self) -> np.ndarray:
         """Step 2a: ``v_ij + w_ij`` for each neighbour (rows in neighbour order), relaxed."""
@@ -281,9 +240,9 @@ class AdmmArea:
         self.tbar, self.nbar = self.tbar_new, nbar_new
         return float(primal), dual
 
-    def relabel(self, blocks: AreaBlocks) -> None:
-        """Take the area's new position (same model, same neighbours, renumbered) after an event."""
-        self.blocks, self.index, self.neighbours = blocks, blocks.index, blocks.neighbours
+    def relabel(self, index: int, blocks: AreaBlocks) -> None:
+        """Take the area's new position after an event (the same blocks, its neighbours renumbered)."""
+        self.index, self.blocks, self.neighbours = index, blocks, blocks.neighbours
 
     def adopt_warm_start(self, old: AdmmArea, old_ids: list[int], new_ids: list[int]) -> None:
         """Keep ``old``'s consensus angles and duals (rows of the neighbours it still has, by id)."""
@@ -300,13 +259,14 @@ class AdmmArea:
 
     def terminal_state(self) -> np.ndarray:
         """d_i = x_i(N) - x_i^O of the current plan."""
-        return self.qp.Ty @ self.y + self.qp.Tp @ self.p
+        return self.condensed.T @ self.y + self.condensed.Tth @ self.p
 
     def update_level(self, nbr_terminal_angles: np.ndarray) -> None:
-        """The level update of the module docstring (diag)."""
+        """``c_i <- c_i + |d_i+|^2_{S_i} - |d_i|^2_{S_i}``, ``d_i+`` the terminal state under the
+        terminal law (``docs/theory/admm.md``); needs the neighbours' terminal angles."""
         d = self.terminal_state()
         b = self.blocks
-        d_plus = (b.A + np.outer(b.b, self.K)) @ d + b.a @ nbr_terminal_angles
+        d_plus = (b.A_ii + np.outer(b.B_i, self.K)) @ d + b.theta_coupling() @ nbr_terminal_angles
         self.level = max(0.0, self.level + float(d_plus @ self.S @ d_plus) - float(d @ self.S @ d))
 
 
@@ -336,19 +296,12 @@ class AdmmMpc:
         self.spec = distributed_spec("admm", network, model, design, design_time,
                                      GUARANTEES["zero" if design is None else "diag"], "neighbours")
         self.network, self.model = network, model
-        self.settings = local_settings(network)
-        blocks = partition_dss(model, network)
         M = network.n_areas
         self.mailbox: Mailbox = make_mailbox(network)
-        self.areas: list[AdmmArea] = []
         Ss, Ks, total = area_terminal(design, network) if design is not None else ([None] * M, [None] * M, 1.0)
-        for b in blocks:
-            self.areas.append(self._new_area(b, Ss[b.index], Ks[b.index], total / M))
+        self.areas: list[AdmmArea] = [AdmmArea(i, b, network, self.options, Ss[i], Ks[i], total / M)
+                                      for i, b in enumerate(dss_blocks(model, network).blocks)]
         self.reset()
-
-    def _new_area(self, blocks: AreaBlocks, S, K, level: float) -> AdmmArea:
-        opt = self.options
-        return AdmmArea(blocks, self.settings, opt.rho, opt.tol, S, K, level=level, relaxation=opt.relaxation)
 
     def reset(self) -> None:
         for area in self.areas:
@@ -359,15 +312,14 @@ class AdmmMpc:
         """Local redesign on a ``plug_in`` / ``unplug`` (:mod:`pnsmpc.distributed.admm_events`).
 
         Only the areas whose local Dss model changes (the joining area and its neighbours; the
-        leaving area's former neighbours) get new blocks, computed from their own and their
-        neighbours' data, and a new local QP; with ``diag`` their terminal ingredients follow
-        the synthesis (distributed: the plug-in check decides, an unplug redesigns only the
-        neighbours whose local check fails). Every other area keeps its :class:`AdmmArea`
-        object, warm start included; a rebuilt area keeps its own warm start and its duals
-        towards the neighbours it still has, a joining area starts cold. The mailbox follows
-        the new ties, and ``spec`` (model, S) describes what runs after the event. With
-        ``diag`` the level budget is split again, ``c_i = network_level / M`` for every
-        area (as at the start; it needs the design's network level and M).
+        leaving area's former neighbours) get a new local QP; with ``diag`` their terminal
+        ingredients follow the synthesis (distributed: the plug-in check decides, an unplug
+        redesigns only the neighbours whose local check fails). Every other area keeps its
+        :class:`AdmmArea` object, warm start included; a rebuilt area keeps its own warm
+        start and its duals towards the neighbours it still has, a joining area starts cold.
+        The mailbox follows the new ties, and ``spec`` (model, S) describes what runs after
+        the event. With ``diag`` the level budget is split again, ``c_i = network_level / M``
+        for every area (as at the start).
 
         Returns
         -------
@@ -379,12 +331,9 @@ class AdmmMpc:
 
         start = time.perf_counter()
         before = self.network
-        changed = ev.changed_areas(event.action, event.area, before, network_after)
+        model, blocks = ev.dss_model(network_after)
         old = {before.area_ids[a.index]: a for a in self.areas}
-        blocks = {a: (ev.local_blocks(network_after, a) if a in changed else ev.relabel(old[a].blocks, before,
-                                                                                        network_after))
-                  for a in network_after.area_ids}
-        model = ev.dss_model([blocks[a] for a in network_after.area_ids], network_after)
+        changed = ev.changed_areas({a: area.blocks for a, area in old.items()}, before, blocks, network_after)
         current = self.spec.terminal
         synthesis = "distributed" if current is not None and isinstance(current.S, dict) else "centralized"
         term = ev.terminal_after(current, synthesis, event.action, event.area, network_after, model)
@@ -394,30 +343,29 @@ class AdmmMpc:
                     "design_time": time.perf_counter() - start}
         rebuilt = sorted(set(changed) | set(term.redesigned), key=network_after.area_index)
         self._install(network_after, model, blocks, old, rebuilt, term)
-        return {"accepted": term.accepted, "reason": self._event_reason(event, changed, term),
+        return {"accepted": term.accepted, "reason": self._event_reason(changed, term),
                 "redesigned": sorted(rebuilt), "design_time": time.perf_counter() - start}
 
-    def _install(self, after: Network, model: DiscreteModel, blocks: dict, old: dict, rebuilt: list,
-                 term) -> None:
+    def _install(self, after: Network, model: DiscreteModel, blocks: PartitionedModel, old: dict,
+                 rebuilt: list, term) -> None:
         """The areas of ``after``: new objects for ``rebuilt``, the others kept (relabelled)."""
         before = self.network
-        self.network, self.model, self.settings = after, model, local_settings(after)
+        self.network, self.model = after, model
         M = after.n_areas
         if term.design is not None:
             Ss, Ks, total = area_terminal(term.design, after)
         else:
             Ss, Ks, total = [None] * M, [None] * M, 1.0
         areas = []
-        for k, a in enumerate(after.area_ids):
-            b = blocks[a]
+        for k, (a, b) in enumerate(zip(after.area_ids, blocks.blocks)):
             if a in rebuilt:
-                area = self._new_area(b, Ss[k], Ks[k], total / M)
+                area = AdmmArea(k, b, after, self.options, Ss[k], Ks[k], total / M)
                 if a in old:
                     area.adopt_warm_start(old[a], [before.area_ids[j] for j in old[a].neighbours],
                                           [after.area_ids[j] for j in b.neighbours])
             else:
                 area = old[a]
-                area.relabel(b)
+                area.relabel(k, b)
                 if area.S is not None:
                     area.set_level(total / M)
             areas.append(area)
@@ -427,7 +375,7 @@ class AdmmMpc:
         self.spec = dataclasses.replace(self.spec, model=model, S=S, terminal=term.design)
 
     @staticmethod
-    def _event_reason(event, changed, term) -> str:
+    def _event_reason(changed, term) -> str:
         what = "local QPs rebuilt (their Dss model changed): " + str(list(changed))
         if term.design is None:
             return f"{term.reason}; {what}"
@@ -473,7 +421,7 @@ class AdmmMpc:
         box.new_round()
         primal = dual = 0.0
         for area in areas:
-            nbar = np.array([box.receive(area.index, j) for j in area.neighbours]).reshape(area.d, -1)
+            nbar = np.array([box.receive(area.index, j) for j in area.neighbours]).reshape(area.d, area.n1)
             t = time.thread_time()
             rp, rd = area.update_duals(nbar)
             times[area.index] += time.thread_time() - t
@@ -483,7 +431,7 @@ class AdmmMpc:
     def _update_levels(self) -> None:
         box = self.mailbox
         for area in self.areas:
-            theta_N = area.terminal_state()[0]
+            theta_N = area.terminal_state()[THETA]
             for j in area.neighbours:
                 box.send(area.index, j, [theta_N])
         box.new_round()
@@ -509,21 +457,18 @@ class AdmmMpc:
             if primal <= opt.eps_primal and dual <= opt.eps_dual:
                 stop = "converged"
                 break
-        u = np.empty(M)
-        all_ok = all(a.ok for a in self.areas)
-        for area in self.areas:
-            i = area.index
-            umax = self.settings.u_max[i]
-            u[i] = area.y[0] if (area.ok and area.y is not None) else min(max(load[i], -umax), umax)
-        if all_ok and self.areas[0].S is not None:
+        u_max = self.network.u_max
+        u = np.array([area.y[0] if (area.ok and area.y is not None) else clipped_equilibrium(load[area.index],
+                                                                                              u_max[area.index])
+                      for area in self.areas])
+        if all(a.ok for a in self.areas) and self.areas[0].S is not None:
             self._update_levels()
         status = "optimal" if stop == "converged" else "solver_failed"
         extras = {"primal_residual": primal, "dual_residual": dual, "reduction_floats": 2 * M * it}
         if status != "optimal":
             extras["reason"] = stop
-        outside = equilibrium_outside(load, self.settings.u_max, self.network.area_ids)
+        outside = equilibrium_outside(load, u_max, self.network.area_ids)
         if outside:
             status, extras["reason"] = "infeasible_load", outside
-        return step_result(np.clip(u, -self.settings.u_max, self.settings.u_max), status, t0,
-                           time.perf_counter(), "admm", iterations=it, mailbox=self.mailbox,
-                           area_times=times, stop=stop, extras=extras)
+        return step_result(np.clip(u, -u_max, u_max), status, t0, time.perf_counter(), "admm", iterations=it,
+                           mailbox=self.mailbox, area_times=times, stop=stop, extras=extras)

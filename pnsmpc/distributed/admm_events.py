@@ -1,18 +1,15 @@
 """Plug-and-play of the consensus-ADMM controller: what changes on a ``plug_in`` / ``unplug``.
 
 Used by :meth:`pnsmpc.distributed.admm.AdmmMpc.handle_event`. With ``Dss`` an area's
-blocks (``A_ii``, ``b_i``, ``l_i`` and its neighbours' angle columns) depend only on its
+blocks (``A_ii``, ``B_i``, ``L_i`` and its neighbours' angle columns) depend only on its
 own parameters and on its ties, so an event changes the local model of:
 
 * ``plug_in`` of area i: area i and its neighbours in the new network;
 * ``unplug`` of area i: its former neighbours (their ``A_jj`` loses the tie term).
 
-:func:`changed_areas` names them; :func:`local_blocks` computes one area's blocks from its
-own and its neighbours' data (:func:`pnsmpc.mpc.distributed_terminal.area_dss_blocks`, the
-zero-order hold of that area alone); the other areas keep their blocks, relabelled to
-their new positions (:func:`relabel`). :func:`dss_model` assembles the new network's
-``Dss`` model from the blocks (for the controller's spec): nothing is re-discretized
-beyond the changed areas. :func:`terminal_after` updates the terminal ingredients:
+:func:`dss_model` is the new network's ``Dss`` model, :func:`changed_areas` names the areas
+whose blocks differ from those in force (exactly the ones above); the other areas keep
+theirs. :func:`terminal_after` updates the terminal ingredients:
 
 * ``zero``: none (x_i(N) = x_i^O is separable);
 * ``diag`` with the distributed synthesis: :func:`pnsmpc.mpc.distributed_terminal.plug_in`
@@ -25,22 +22,19 @@ beyond the changed areas. :func:`terminal_after` updates the terminal ingredient
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from lmi import LmiError
-from pnsmpc.distributed.partition import AreaBlocks
-from pnsmpc.errors import ModelError, PnsmpcError
-from pnsmpc.model.discretize import DiscreteModel
-from pnsmpc.model.partitioned import AreaBlocks as ModelBlocks
-from pnsmpc.model.partitioned import PartitionedModel
-from pnsmpc.network.layout import STATES_PER_AREA, THETA
+from pnsmpc.distributed.common import dss_blocks, same_local_model
+from pnsmpc.errors import PnsmpcError
+from pnsmpc.model.continuous import continuous_model
+from pnsmpc.model.discretize import DiscreteModel, discretize
+from pnsmpc.model.partitioned import AreaBlocks, PartitionedModel
 from pnsmpc.network.network import Network
 
-__all__ = ["TerminalUpdate", "changed_areas", "dss_model", "input_margins", "local_blocks", "relabel",
-           "terminal_after"]
+__all__ = ["TerminalUpdate", "changed_areas", "dss_model", "input_margins", "terminal_after"]
 
 
 @dataclass
@@ -64,58 +58,19 @@ class TerminalUpdate:
     design: object | None
 
 
-def changed_areas(action: str, area_id: int, before: Network, after: Network) -> tuple[int, ...]:
-    """Ids (in ``after``'s order) of the areas whose local Dss model the event changes."""
-    if action == "plug_in":
-        i = after.area_index(area_id)
-        ids = {area_id} | {after.area_ids[j] for j, _ in after.neighbours(i)}
-    else:
-        i = before.area_index(area_id)
-        ids = {before.area_ids[j] for j, _ in before.neighbours(i)}
-    return tuple(a for a in after.area_ids if a in ids)
+def dss_model(network: Network) -> tuple[DiscreteModel, PartitionedModel]:
+    """The network's Dss model and its checked blocks (:func:`pnsmpc.distributed.common.dss_blocks`)."""
+    model = discretize(continuous_model(network), "Dss", network.Ts)
+    return model, dss_blocks(model, network)
 
 
-def local_blocks(network: Network, area_id: int) -> AreaBlocks:
-    """Area ``area_id``'s Dss blocks in ``network``, from its own and its neighbours' data only."""
-    from pnsmpc.mpc.distributed_terminal import area_dss_blocks
-
-    i = network.area_index(area_id)
-    A, b, l, a = area_dss_blocks(network, i)
-    order = [j for j, _ in network.neighbours(i)]
-    nbrs = tuple(sorted(order))
-    a = a[:, [order.index(j) for j in nbrs]] if nbrs else np.zeros((STATES_PER_AREA, 0))
-    return AreaBlocks(index=i, A=A, b=b.ravel().copy(), l=l.ravel().copy(), neighbours=nbrs, a=a)
-
-
-def relabel(blocks: AreaBlocks, before: Network, after: Network) -> AreaBlocks:
-    """The same blocks at the area's position in ``after`` (its neighbours must be unchanged).
-
-    Raises
-    ------
-    ModelError
-        If the area's neighbours in ``after`` differ from those of the blocks.
-    """
-    area_id = before.area_ids[blocks.index]
-    i = after.area_index(area_id)
-    nbrs = tuple(after.area_index(before.area_ids[j]) for j in blocks.neighbours)
-    expected = tuple(sorted(j for j, _ in after.neighbours(i)))
-    if nbrs != expected:
-        raise ModelError(f"area {area_id}: its neighbours changed ({[after.area_ids[j] for j in expected]} "
-                             f"after the event), so its local model must be rebuilt, not kept")
-    return dataclasses.replace(blocks, index=i, neighbours=nbrs)
-
-
-def dss_model(blocks: list[AreaBlocks], network: Network) -> DiscreteModel:
-    """The network's Dss model assembled from the areas' blocks (in state order)."""
-    out = []
-    for b in blocks:
-        coupling = {}
-        for r, j in enumerate(b.neighbours):
-            Aij = np.zeros((STATES_PER_AREA, STATES_PER_AREA))
-            Aij[:, THETA] = b.a[:, r]
-            coupling[j] = Aij
-        out.append(ModelBlocks(network.area_ids[b.index], b.A, b.b.reshape(-1, 1), b.l.reshape(-1, 1), coupling))
-    return DiscreteModel(Ts=network.Ts, scheme="Dss", partition=PartitionedModel(tuple(out), "Dss", network.Ts))
+def changed_areas(blocks_before: dict[int, AreaBlocks], before: Network, blocks_after: PartitionedModel,
+                  after: Network) -> tuple[int, ...]:
+    """Ids (in ``after``'s order) of the areas whose local Dss model differs from ``blocks_before``
+    (by area id; compared bit for bit, couplings by the neighbours' ids), new areas included."""
+    return tuple(a for a, b in zip(after.area_ids, blocks_after.blocks)
+                 if a not in blocks_before
+                 or not same_local_model(blocks_before[a], before.area_ids, b, after.area_ids))
 
 
 def input_margins(network: Network) -> dict[int, float]:

@@ -1,8 +1,9 @@
 """Non-cooperative distributed MPC: Jacobi rounds on the neighbours' angle plans.
 
-Each area predicts with its Dss blocks (:mod:`pnsmpc.distributed.partition`), taking its
-neighbours' angle trajectories theta_j(0..N-1) as given (their last plans), and minimizes
-its OWN part of the P^N cost (:mod:`pnsmpc.distributed.local_qp`). Per step:
+Each area predicts with its Dss blocks (:func:`pnsmpc.distributed.common.dss_blocks`),
+taking its neighbours' angle trajectories theta_j(0..N-1) as given (their last plans: the
+exogenous input ``w`` of its local problem, :func:`pnsmpc.distributed.common.local_problem`),
+and minimizes its OWN part of the P^N cost. Per step:
 
 * round 1: every area sends ``(theta_i(0), its previous plan's angles shifted)`` (N
   floats) to each neighbour (at the first step the plan is theta_i(0) held);
@@ -27,21 +28,23 @@ from pnsmpc.distributed.common import (
     check_measurement,
     clipped_equilibrium,
     distributed_spec,
+    dss_blocks,
     equilibrium_outside,
-    local_settings,
+    local_problem,
     make_mailbox,
-    plain_local_solver,
     shift,
     step_result,
 )
-from pnsmpc.distributed.local_qp import LocalModel
-from pnsmpc.distributed.partition import AreaBlocks, partition_dss
 from pnsmpc.errors import ControllerConfigError
 from pnsmpc.model.discretize import DiscreteModel
-from pnsmpc.network.layout import STATES_PER_AREA as NX
+from pnsmpc.model.partitioned import AreaBlocks
+from pnsmpc.mpc.condensed import build_condensed
+from pnsmpc.mpc.socp import CondensedSolver
+from pnsmpc.network.layout import STATES_PER_AREA, THETA
 from pnsmpc.network.network import Network
+from pnsmpc.settings import VERIFY_TOL
 
-__all__ = ["JacobiOptions", "JacobiArea", "JacobiMpc"]
+__all__ = ["JacobiArea", "JacobiMpc", "JacobiOptions"]
 
 
 @dataclass(frozen=True)
@@ -49,7 +52,7 @@ class JacobiOptions:
     """Settings of :class:`JacobiMpc`: local solves per step, verification tolerance."""
 
     rounds: int = 2
-    tol: float = 1e-8
+    tol: float = VERIFY_TOL
 
     def __post_init__(self) -> None:
         if isinstance(self.rounds, bool) or not isinstance(self.rounds, int) or self.rounds < 1:
@@ -59,44 +62,47 @@ class JacobiOptions:
 
 
 class JacobiArea:
-    """Area i: its local QP given its neighbours' angle plans, and its own last plan."""
+    """Area i: its local QP given its neighbours' angle plans, and its own last plan.
 
-    def __init__(self, blocks: AreaBlocks, network: Network, tol: float, S: np.ndarray | None,
+    ``theta = (x_i(0), dP_L_i, w(0..N-1))``, ``w(k)[r]`` the angle theta(k) of neighbour r.
+    """
+
+    def __init__(self, index: int, blocks: AreaBlocks, network: Network, tol: float, S: np.ndarray | None,
                  level: float) -> None:
-        settings = local_settings(network)
-        self.index, self.neighbours = blocks.index, blocks.neighbours
-        self.N, self.d = settings.N, len(blocks.neighbours)
-        n_ext = self.N * self.d  # ext[k*d + r] = theta_{neighbour r}(k)
-        model = LocalModel(A=blocks.A, b=blocks.b, l=blocks.l, E=blocks.a)
-        self.solver = plain_local_solver(model, settings, blocks.index, np.eye(n_ext), n_ext, S, tol)
-        self.S, self.level, self.u_max = S, level, settings.u_max[blocks.index]
-        qp = self.solver.qp
-        self._th_y, self._th_p = qp.Xy[0:(self.N - 1) * NX:NX], qp.Xp[0:(self.N - 1) * NX:NX]
-        self.p = np.zeros(5 + n_ext)
+        self.index, self.neighbours = index, blocks.neighbours
+        self.N, self.d = network.mpc.N, len(blocks.neighbours)
+        problem = local_problem(network, index, blocks.A_ii, blocks.B_i, blocks.L_i, blocks.theta_coupling(),
+                                S, level)
+        condensed = build_condensed(problem)
+        self.solver = CondensedSolver(condensed, tol=tol)
+        self.u_max = float(network.u_max[index])
+        maps = [condensed.predicted(k, [THETA]) for k in range(1, self.N)]
+        self._th_z, self._th_p = np.vstack([g for g, _ in maps]), np.vstack([h for _, h in maps])
+        self.theta = np.zeros(problem.n_theta)
         self.reset()
 
     def reset(self) -> None:
         self.plan = None  # own angles theta_i(1..N-1) of the last solve
 
     def first_message(self, x_i: np.ndarray, load_i: float) -> np.ndarray:
-        self.p[:NX], self.p[NX] = x_i, load_i
-        tail = np.full(self.N - 1, x_i[0]) if self.plan is None else shift(self.plan)
+        self.theta[:STATES_PER_AREA], self.theta[STATES_PER_AREA] = x_i, load_i
+        tail = np.full(self.N - 1, x_i[THETA]) if self.plan is None else shift(self.plan)
         self.ok = True
-        return np.concatenate(([x_i[0]], tail))
+        return np.concatenate(([x_i[THETA]], tail))
 
     def solve(self, plans: list[np.ndarray]) -> np.ndarray:
         """Best response to the neighbours' plans; return the new plan theta_i(0..N-1)."""
         if self.d:
-            self.p[5:] = np.array(plans).T.ravel()
-        ok, y, _ = self.solver.solve_terminal(self.p, self.S, self.level)
-        if ok:
-            self.u0 = float(y[0])
-            self.plan = self._th_y @ y + self._th_p @ self.p
+            self.theta[STATES_PER_AREA + 1:] = np.array(plans).T.ravel()
+        sol = self.solver.solve(self.theta)
+        if sol.found:
+            self.u0 = float(sol.z[0])
+            self.plan = self._th_z @ sol.z + self._th_p @ self.theta
         else:
             self.ok = False
-            self.u0 = clipped_equilibrium(self.p[NX], self.u_max)
-        return np.concatenate(([self.p[0]], self.plan if self.plan is not None
-                               else np.full(self.N - 1, self.p[0])))
+            self.u0 = clipped_equilibrium(self.theta[STATES_PER_AREA], self.u_max)
+        theta0 = self.theta[THETA]
+        return np.concatenate(([theta0], self.plan if self.plan is not None else np.full(self.N - 1, theta0)))
 
 
 class JacobiMpc:
@@ -122,10 +128,10 @@ class JacobiMpc:
         self.mailbox = make_mailbox(network)
         self._u_max, self._ids = network.u_max, network.area_ids
         self.areas = []
-        for b in partition_dss(model, network):
-            rows = slice(NX * b.index, NX * (b.index + 1))
+        for i, b in enumerate(dss_blocks(model, network).blocks):
+            rows = slice(STATES_PER_AREA * i, STATES_PER_AREA * (i + 1))
             S = None if design is None else design.S[rows, rows]
-            self.areas.append(JacobiArea(b, network, self.options.tol, S, 1.0 / M))
+            self.areas.append(JacobiArea(i, b, network, self.options.tol, S, 1.0 / M))
 
     def reset(self) -> None:
         for area in self.areas:

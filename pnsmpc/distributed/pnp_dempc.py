@@ -6,36 +6,36 @@ only) is a bounded disturbance: ``|dtheta_j| <= theta_max_j`` is kept by area j'
 constraints. No message is exchanged on line; each area measures only its own state and load.
 
 Local design (:mod:`pnsmpc.mpc.invariant`, from the area's own model and its neighbours'
-``theta_max_j`` and tie coefficients only): an LQR gain ``K_i`` (the ``dtheta`` weight scaled
-until the local test passes), the exact zonotope tightening of the ``dtheta`` and input bounds
-along the horizon, a polytopic robust terminal set and the terminal cost ``P_i`` (local
-Lyapunov equation). Local problem, in deviations ``z = x_i - x_i^O(dP_L_i)``,
-``v = u_i - dP_L_i``, with the decisions ``c(k)`` and ``v(k) = K_i z(k) + c(k)``::
+``theta_max_j`` and tie coefficients only): a gain ``K_i`` that passes the local test, the
+exact tightening ``sigma_x(k)``, ``sigma_v(k)`` of the ``dtheta`` and input bounds along the
+horizon, a polytopic robust terminal set ``X_f,i`` and the terminal cost ``P_i``. The local
+problem is the area's part of P^N (:class:`~pnsmpc.mpc.problem.MpcProblem`, no exogenous
+input) with these tightened bounds, terminal set and terminal cost::
 
-    min  sum_{k<N} z(k)'Q_i z(k) + R_i v(k)^2 + z(N)'P_i z(N)
-    s.t. z(0) = measured, z(k+1) = F_i z(k) + b_i c(k),
-         |dtheta(k)| <= theta_max_i - sigma_x(k)                      (1 <= k < N)
-         -u_max_i - dP_L_i + sigma_v(k) <= v(k) <= u_max_i - dP_L_i - sigma_v(k)   (k < N)
-         z(N) in X_f,i
+    min  sum_{k<N} |x(k)-x^O|^2_Q_i + R_i (u(k)-u^O)^2 + |x(N)-x^O|^2_P_i
+    s.t. |dtheta(k)| <= theta_max_i - sigma_x(k)  (1 <= k < N),   |u(k)| <= u_max_i - sigma_v(k)  (k < N),
+         x(N) - x^O in X_f,i
 
-Guarantee (for the prediction model Dss, under constant loads, from a feasible state):
-every local problem stays feasible and every area keeps ``|dtheta_i| <= theta_max_i`` and
-``|u_i| <= u_max_i`` whatever its neighbours do within their bounds; the decentralized
-linear law ``u = u^O + K (x - x^O)`` is stable by the l-inf small-gain bound of the local
-test. Asymptotic stability of the MPC loop itself is not certified, nor is anything for
-the continuous plant (a model mismatch, as for every Dss controller). Load steps can make
-a local problem infeasible: the step is reported (``infeasible`` / ``solver_failed``) and
-the area applies its local linear law clipped to the bounds.
+Guarantee (for the prediction model Dss, under constant loads, from a feasible state, the
+argument in ``docs/theory/tube_mpc.md``): every local problem stays feasible and every area
+keeps ``|dtheta_i| <= theta_max_i`` and ``|u_i| <= u_max_i`` whatever its neighbours do
+within their bounds; the decentralized linear law ``u = u^O + K (x - x^O)`` is stable by the
+l-inf small-gain bound of the local test. Asymptotic stability of the MPC loop itself is not
+certified, nor is anything for the continuous plant. A step whose local problem has no
+verified optimum (e.g. after a load step) is reported (``infeasible`` / ``solver_failed``)
+and the area applies its local linear law clipped to the bounds.
 
 Events (:meth:`PnpDempc.handle_event`): on the plug-in of area i, area i and its neighbours
 design (the plug-in test); if one of them fails the plug-in is refused and nothing changes.
 On an unplug, the areas whose local model changed (the leaving area's neighbours, whose
 ``A_jj`` loses the tie term) run the local check with their current gain first and
 redesign the gain only if it fails. Areas whose local data did not change keep everything.
+An area without ties has no disturbance: no tightening.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -43,17 +43,18 @@ import numpy as np
 import scipy.linalg as sla
 
 from pnsmpc.control.protocol import ControllerSpec, ControlStep
-from pnsmpc.distributed.common import equilibrium_outside
+from pnsmpc.distributed.common import dss_blocks, equilibrium_outside, local_problem
 from pnsmpc.errors import ControllerConfigError, DesignError
 from pnsmpc.model.continuous import continuous_model
 from pnsmpc.model.discretize import DiscreteModel, discretize
+from pnsmpc.model.partitioned import PartitionedModel
+from pnsmpc.mpc.condensed import build_condensed
 from pnsmpc.mpc.invariant import LocalDesign, design_local, local_check
-from pnsmpc.network.layout import STATES_PER_AREA, THETA
+from pnsmpc.mpc.socp import CondensedSolver
+from pnsmpc.network.layout import PM, PV, STATES_PER_AREA, THETA
 from pnsmpc.network.network import Network
-from pnsmpc.qp.parametric import ParametricQp
-from pnsmpc.qp.verified import VerifiedQpSolver
 
-__all__ = ["GUARANTEE", "PnpDempc", "PnpOptions", "local_data"]
+__all__ = ["GUARANTEE", "LocalData", "LocalTubeMpc", "PnpDempc", "PnpOptions", "local_data"]
 
 GUARANTEE = ("recursive feasibility and |dtheta_i| <= theta_max_i, |u_i| <= u_max_i for the Dss model under "
              "constant loads (tube: neighbours' coupling bounded by their theta_max); decentralized linear "
@@ -87,101 +88,57 @@ class PnpOptions:
 
 @dataclass(frozen=True)
 class LocalData:
-    """What area i's design uses: own model, neighbours' coupling columns and bounds, own bounds."""
+    """What area i's design and local problem use: own Dss blocks, neighbours' coupling, own bounds."""
 
     A: np.ndarray
     b: np.ndarray
+    l: np.ndarray
     G: np.ndarray  # columns a_ij * theta_max_j
     theta_max: float
     u_max: float
     margin: float  # largest |dP_L_i| of the run: the input bound of the design is u_max - margin
 
     def same_as(self, other: LocalData | None) -> bool:
-        return other is not None and all(np.array_equal(getattr(self, k), getattr(other, k))
-                                         for k in ("A", "b", "G", "theta_max", "u_max", "margin"))
+        return other is not None and all(np.array_equal(getattr(self, f.name), getattr(other, f.name))
+                                         for f in dataclasses.fields(self))
 
 
-def local_data(network: Network, model: DiscreteModel, area_id: int) -> LocalData:
-    """Area ``area_id``'s block of the Dss model and its neighbours' coupling (theta columns only).
-
-    Raises
-    ------
-    ControllerConfigError
-        If the model couples the area through anything but its neighbours' angles (not Dss).
-    """
+def local_data(network: Network, blocks: PartitionedModel, area_id: int) -> LocalData:
+    """Area ``area_id``'s Dss blocks (``blocks``: :func:`pnsmpc.distributed.common.dss_blocks`
+    of the network's model) and its neighbours' coupling columns scaled by their ``theta_max``."""
     i = network.area_index(area_id)
-    s = STATES_PER_AREA
-    rows = slice(s * i, s * (i + 1))
-    coupling = model.A[rows].copy()
-    coupling[:, rows] = 0.0
-    nbrs = [j for j, _ in network.neighbours(i)]
-    cols = [s * j + THETA for j in nbrs]
-    rest = coupling.copy()
-    rest[:, cols] = 0.0
-    B_rest = np.delete(model.B[rows], i, axis=1)
-    if np.abs(rest).max(initial=0.0) > 0 or np.abs(B_rest).max(initial=0.0) > 0:
-        raise ControllerConfigError(f"pnp-dempc: area {area_id} is coupled through more than its neighbours' "
-                                    f"angles in the {model.scheme} model (expected the Dss model)")
-    G = coupling[:, cols] * network.theta_max[nbrs] if nbrs else np.zeros((s, 0))
+    blocks = blocks.blocks[i]
+    G = blocks.theta_coupling() * network.theta_max[list(blocks.neighbours)]
     margin = float(np.abs(network.load_profile()[:, i]).max(initial=0.0))
-    return LocalData(A=model.A[rows, rows].copy(), b=model.B[rows, i].copy(), G=G,
+    return LocalData(A=blocks.A_ii.copy(), b=blocks.B_i[:, 0].copy(), l=blocks.L_i[:, 0].copy(), G=G,
                      theta_max=float(network.theta_max[i]), u_max=float(network.u_max[i]), margin=margin)
 
 
 class LocalTubeMpc:
-    """Area i's local problem (module docstring) as a verified parametric QP in ``theta = (z(0), dP_L_i)``."""
+    """Area i's local problem (module docstring), solved and verified in ``theta = (x_i, dP_L_i)``."""
 
-    def __init__(self, data: LocalData, design: LocalDesign, Q: np.ndarray, R: float, N: int,
-                 solver: str = "auto") -> None:
-        self.data, self.design, self.N = data, design, N
-        n = data.A.shape[0]
-        F = data.A + np.outer(data.b, design.K)
-        Phi = [np.linalg.matrix_power(F, k) for k in range(N + 1)]
-        Gam = np.zeros((N + 1, n, N))
-        for k in range(1, N + 1):
-            Gam[k] = F @ Gam[k - 1]
-            Gam[k][:, k - 1] += data.b
-        K = design.K.ravel()
-        Vz = np.array([K @ Phi[k] for k in range(N)])  # v(k) = Vz z0 + Vc c
-        Vc = np.array([K @ Gam[k] for k in range(N)]) + np.eye(N)
-        Zz, Zc = np.vstack(Phi), np.vstack(Gam)
-        Qbar = sla.block_diag(*([Q] * N), design.P)
-        H = 2.0 * (Zc.T @ Qbar @ Zc + R * Vc.T @ Vc)
-        Fz = 2.0 * (Zc.T @ Qbar @ Zz + R * Vc.T @ Vz)
-        self._build(0.5 * (H + H.T), np.hstack((Fz, np.zeros((N, 1)))), Phi, Gam, Vz, Vc, solver)
-
-    def _build(self, H, F, Phi, Gam, Vz, Vc, solver) -> None:
-        d, des, N = self.data, self.design, self.N
-        rows, rhs0, rhs_th = [], [], []
-
-        def add(a_c, a_z, a_d, bound):  # a_c c + a_z z0 + a_d d <= bound  ->  a_c c <= bound - a_z z0 - a_d d
-            rows.append(a_c)
-            rhs0.append(bound)
-            rhs_th.append(np.append(-a_z, -a_d))
-
-        for k in range(1, N):
-            for sign in (1.0, -1.0):
-                add(sign * Gam[k][THETA], sign * Phi[k][THETA], 0.0, d.theta_max - des.sigma_x[k])
-        for k in range(N):
-            add(Vc[k], Vz[k], 1.0, d.u_max - des.sigma_v[k])
-            add(-Vc[k], -Vz[k], -1.0, d.u_max - des.sigma_v[k])
-        for h_row, h in zip(des.Hf, des.hf):
-            for sign in (1.0, -1.0):
-                add(sign * h_row @ Gam[N], sign * h_row @ Phi[N], 0.0, h)
-        qp = ParametricQp.from_one_sided(H, F, np.array(rows), np.array(rhs0), np.array(rhs_th))
-        self.solver = VerifiedQpSolver(qp, solver)
-        self.n_rows = len(rows)
+    def __init__(self, network: Network, i: int, data: LocalData, design: LocalDesign, solver: str = "auto") -> None:
+        self.data, self.design = data, design
+        N = network.mpc.N
+        x_tightening = np.zeros((N - 1, STATES_PER_AREA))
+        x_tightening[:, THETA] = design.sigma_x[1:N]
+        problem = dataclasses.replace(local_problem(network, i, data.A, data.b, data.l, None),
+                                      terminal="polytope", S=design.P, Hf=np.vstack((design.Hf, -design.Hf)),
+                                      hf=np.concatenate((design.hf, design.hf)), x_tightening=x_tightening,
+                                      u_tightening=design.sigma_v[:N, None])
+        self.solver = CondensedSolver(build_condensed(problem), solver)
 
     def control(self, x: np.ndarray, load: float) -> tuple[float, str, str, dict]:
         """``(u_i, status, path, extras)`` at the measured state and load of the area."""
-        z0 = np.asarray(x, dtype=float) - np.array([0.0, 0.0, load, load])
-        sol = self.solver.solve(np.append(z0, load))
-        K = self.design.K.ravel()
+        x = np.asarray(x, dtype=float)
+        sol = self.solver.solve(np.append(x, load))
+        u_max = self.data.u_max
         if sol.found:
-            v = float(K @ z0 + sol.z[0])
-            return float(np.clip(load + v, -self.data.u_max, self.data.u_max)), "optimal", sol.path, {"kkt": sol.kkt}
-        u = float(np.clip(load + K @ z0, -self.data.u_max, self.data.u_max))
-        return u, sol.status, "local_gain_clipped", {"reason": sol.extras.get("solver_status", "")}
+            return float(np.clip(sol.z[0], -u_max, u_max)), "optimal", sol.path, {"kkt": sol.kkt}
+        z0 = x.copy()
+        z0[[PM, PV]] -= load
+        u = float(np.clip(load + self.design.K.ravel() @ z0, -u_max, u_max))
+        return u, sol.status, "local_gain_clipped", {"reason": sol.extras.get("detail", "")}
 
 
 def _design(data: LocalData, network: Network, opts: PnpOptions, K: np.ndarray | None = None) -> LocalDesign:
@@ -215,6 +172,9 @@ class PnpDempc:
     ------
     ControllerConfigError
         If the model is not Dss.
+    ModelError
+        If the model does not have the Dss structure of the network
+        (:func:`pnsmpc.distributed.common.dss_blocks`).
     DesignError
         If an area fails the local test (the message names the area and the conditions).
     """
@@ -226,18 +186,18 @@ class PnpDempc:
         self.opts = options or PnpOptions()
         self.local: dict[int, LocalTubeMpc] = {}
         start = time.perf_counter()
+        blocks = dss_blocks(model, network)
         for a in network.area_ids:
-            self.local[a] = self._make(network, model, a, None)
+            self.local[a] = self._make(network, blocks, a, None)
         self._install(network, model, time.perf_counter() - start)
 
-    def _make(self, network: Network, model: DiscreteModel, area_id: int, K: np.ndarray | None) -> LocalTubeMpc:
-        data = local_data(network, model, area_id)
+    def _make(self, network: Network, blocks: PartitionedModel, area_id: int, K: np.ndarray | None) -> LocalTubeMpc:
+        data = local_data(network, blocks, area_id)
         try:
             design = _design(data, network, self.opts, K)
         except DesignError as exc:
             raise DesignError(None, f"area {area_id}: {exc.detail}") from exc
-        s = network.mpc
-        return LocalTubeMpc(data, design, np.diag(s.Q), float(s.R), int(s.N), self.opts.solver)
+        return LocalTubeMpc(network, network.area_index(area_id), data, design, self.opts.solver)
 
     def _install(self, network: Network, model: DiscreteModel, design_time: float) -> None:
         self.network, self.model = network, model
@@ -298,12 +258,13 @@ class PnpDempc:
         """
         start = time.perf_counter()
         model = discretize(continuous_model(network_after), "Dss", network_after.Ts)
-        changed = [a for a in network_after.area_ids
-                   if not local_data(network_after, model, a).same_as(self.local[a].data if a in self.local else None)]
+        blocks = dss_blocks(model, network_after)
+        changed = [a for a in network_after.area_ids if not local_data(network_after, blocks, a).same_as(
+            self.local[a].data if a in self.local else None)]
         new, notes = {}, []
         for a in changed:
             try:
-                new[a] = self._redesign(network_after, model, a, event.action, notes)
+                new[a] = self._redesign(network_after, blocks, a, event.action, notes)
             except DesignError as exc:
                 if event.action == "plug_in":
                     return {"accepted": False, "reason": f"plug-in test failed: {exc}", "redesigned": [],
@@ -317,15 +278,16 @@ class PnpDempc:
         return {"accepted": accepted, "reason": "; ".join(notes) or "no area's local data changed",
                 "redesigned": sorted(new), "design_time": time.perf_counter() - start}
 
-    def _redesign(self, network: Network, model: DiscreteModel, a: int, action: str, notes: list) -> LocalTubeMpc:
+    def _redesign(self, network: Network, blocks: PartitionedModel, a: int, action: str,
+                  notes: list) -> LocalTubeMpc:
         if action == "unplug" and a in self.local:
             try:
-                out = self._make(network, model, a, self.local[a].design.K)
+                out = self._make(network, blocks, a, self.local[a].design.K)
                 notes.append(f"area {a}: local check passed with its current gain (tube and terminal set recomputed)")
                 return out
             except DesignError as exc:
                 notes.append(f"{exc}: gain redesigned")
-        out = self._make(network, model, a, None)
+        out = self._make(network, blocks, a, None)
         notes.append(f"area {a}: designed (dtheta weight x{out.design.weight_scale:g}, tightening gains "
                      f"{out.design.gain_x:.3f} / {out.design.gain_v:.3f})")
         return out

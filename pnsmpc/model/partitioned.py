@@ -43,7 +43,6 @@ __all__ = ["AreaBlocks", "KINDS", "PartitionedModel"]
 
 #: what a partitioned model describes
 KINDS = ("continuous", "Dss")
-_NX = STATES_PER_AREA
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,13 +66,24 @@ class AreaBlocks:
     A_ij: Mapping[int, np.ndarray]
 
     def __post_init__(self) -> None:
-        for name, shape in (("A_ii", (_NX, _NX)), ("B_i", (_NX, 1)), ("L_i", (_NX, 1))):
+        nx = STATES_PER_AREA
+        for name, shape in (("A_ii", (nx, nx)), ("B_i", (nx, 1)), ("L_i", (nx, 1))):
             got = np.shape(getattr(self, name))
             if got != shape:
                 raise ModelError(f"area {self.area_id}: {name} has shape {got} but should be {shape}")
         for j, Aij in self.A_ij.items():
-            if np.shape(Aij) != (_NX, _NX):
-                raise ModelError(f"area {self.area_id}: A_ij[{j}] has shape {np.shape(Aij)} but should be {(_NX, _NX)}")
+            if np.shape(Aij) != (nx, nx):
+                raise ModelError(f"area {self.area_id}: A_ij[{j}] has shape {np.shape(Aij)} but should be {(nx, nx)}")
+
+    @property
+    def neighbours(self) -> tuple[int, ...]:
+        """Positions of the neighbours, in tie order (the keys of ``A_ij``)."""
+        return tuple(self.A_ij)
+
+    def theta_coupling(self) -> np.ndarray:
+        """The angle columns of the ``A_ij`` side by side, shape (4, n_neighbours), in tie order."""
+        cols = [Aij[:, THETA] for Aij in self.A_ij.values()]
+        return np.column_stack(cols) if cols else np.zeros((STATES_PER_AREA, 0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,7 +126,7 @@ class PartitionedModel:
 
     @property
     def n_states(self) -> int:
-        return _NX * len(self.blocks)
+        return STATES_PER_AREA * len(self.blocks)
 
     @property
     def area_ids(self) -> tuple[int, ...]:
@@ -131,7 +141,7 @@ class PartitionedModel:
 
     def area_slice(self, index: int) -> slice:
         """States of the area at position ``index``."""
-        return slice(_NX * index, _NX * (index + 1))
+        return slice(STATES_PER_AREA * index, STATES_PER_AREA * (index + 1))
 
     # -- per-area data -----------------------------------------------------------------------
     def A_ii(self, index: int) -> np.ndarray:
@@ -149,11 +159,11 @@ class PartitionedModel:
 
     def neighbours(self, index: int) -> tuple[int, ...]:
         """Positions of the neighbours of area ``index``, in tie order."""
-        return tuple(self.blocks[index].A_ij)
+        return self.blocks[index].neighbours
 
     def theta_columns(self, index: int) -> np.ndarray:
         """Global state index ``4 j + THETA`` of each neighbour's angle, in tie order."""
-        return np.array([_NX * j + THETA for j in self.blocks[index].A_ij], dtype=int)
+        return np.array([STATES_PER_AREA * j + THETA for j in self.blocks[index].A_ij], dtype=int)
 
     def theta_coupling(self, index: int) -> np.ndarray:
         """The angle columns of the ``A_ij`` side by side, shape (4, n_neighbours).
@@ -161,12 +171,11 @@ class PartitionedModel:
         Area i's rows read ``A_ii x_i + B_i u_i + L_i dP_L_i + theta_coupling(i) @ x[theta_columns(i)]``
         (exact when only the angle columns of the ``A_ij`` are nonzero: see :meth:`angle_only`).
         """
-        cols = [Aij[:, THETA] for Aij in self.blocks[index].A_ij.values()]
-        return np.column_stack(cols) if cols else np.zeros((_NX, 0))
+        return self.blocks[index].theta_coupling()
 
     def angle_only(self) -> bool:
         """Whether every ``A_ij`` is zero outside its angle column."""
-        mask = np.ones(_NX, dtype=bool)
+        mask = np.ones(STATES_PER_AREA, dtype=bool)
         mask[THETA] = False
         return all(not np.any(Aij[:, mask]) for b in self.blocks for Aij in b.A_ij.values())
 
@@ -190,13 +199,13 @@ class PartitionedModel:
 
     def A_sparse(self) -> sp.csr_matrix:
         """Global ``A`` as CSR, assembled from the blocks (explicit zeros dropped)."""
-        rows, cols, vals = [], [], []
-        r = np.repeat(np.arange(_NX), _NX)
-        c = np.tile(np.arange(_NX), _NX)
+        rows, cols, vals, nx = [], [], [], STATES_PER_AREA
+        r = np.repeat(np.arange(nx), nx)
+        c = np.tile(np.arange(nx), nx)
         for i, b in enumerate(self.blocks):
             for j, blk in ((i, b.A_ii), *b.A_ij.items()):
-                rows.append(_NX * i + r)
-                cols.append(_NX * j + c)
+                rows.append(nx * i + r)
+                cols.append(nx * j + c)
                 vals.append(np.asarray(blk, dtype=float).ravel())
         n = self.n_states
         if not rows:
@@ -208,8 +217,8 @@ class PartitionedModel:
     def _input_sparse(self, name: str) -> sp.csr_matrix:
         M = self.n_areas
         vals = np.concatenate([np.asarray(getattr(b, name), dtype=float).ravel() for b in self.blocks]) if M else np.zeros(0)
-        rows = np.arange(_NX * M)
-        out = sp.csr_matrix((vals, (rows, rows // _NX)), shape=(_NX * M, M))
+        rows = np.arange(STATES_PER_AREA * M)
+        out = sp.csr_matrix((vals, (rows, rows // STATES_PER_AREA)), shape=(STATES_PER_AREA * M, M))
         out.eliminate_zeros()
         return out
 
@@ -266,22 +275,22 @@ class PartitionedModel:
             If a shape is wrong or an entry outside the blocks exceeds ``tol`` (e.g. the
             ``D`` discretization, which couples every area to every other).
         """
-        M = graph.n_areas
-        n = _NX * M
+        M, nx = graph.n_areas, STATES_PER_AREA
+        n = nx * M
         for name, X, shape in (("A", A, (n, n)), ("B", B, (n, M)), ("L", L, (n, M))):
             if np.shape(X) != shape:
                 raise ModelError(f"{name} has shape {np.shape(X)} but should be {shape} for {M} areas")
         pattern_A = np.zeros((M, M), dtype=bool)
         blocks = []
         for i in range(M):
-            r = slice(_NX * i, _NX * (i + 1))
+            r = slice(nx * i, nx * (i + 1))
             nbrs = [j for j, _ in graph.neighbours(i)]
             pattern_A[i, [i, *nbrs]] = True
             blocks.append(AreaBlocks(graph.area_ids[i], A[r, r].copy(), B[r, i : i + 1].copy(), L[r, i : i + 1].copy(),
-                                     {j: A[r, _NX * j : _NX * (j + 1)].copy() for j in nbrs}))
-        outside = [("A", np.abs(A) * ~np.kron(pattern_A, np.ones((_NX, _NX), dtype=bool))),
-                   ("B", np.abs(B) * ~np.kron(np.eye(M, dtype=bool), np.ones((_NX, 1), dtype=bool))),
-                   ("L", np.abs(L) * ~np.kron(np.eye(M, dtype=bool), np.ones((_NX, 1), dtype=bool)))]
+                                     {j: A[r, nx * j : nx * (j + 1)].copy() for j in nbrs}))
+        outside = [("A", np.abs(A) * ~np.kron(pattern_A, np.ones((nx, nx), dtype=bool))),
+                   ("B", np.abs(B) * ~np.kron(np.eye(M, dtype=bool), np.ones((nx, 1), dtype=bool))),
+                   ("L", np.abs(L) * ~np.kron(np.eye(M, dtype=bool), np.ones((nx, 1), dtype=bool)))]
         for name, X in outside:
             worst = X.max(initial=0.0)
             if worst > tol:

@@ -6,10 +6,11 @@ The predicted states are eliminated,
 ``x(k) = Gamma_k z + Phi_k theta`` with ``Gamma_k = [P_{k-1}, ..., P_0, 0, ...]``,
 ``P_l = A^l B``, so the QP reads (a :class:`~pnsmpc.qp.parametric.ParametricQp`)::
 
-    min  1/2 z'H z + (F theta)'z                       (+ a constant)
-    s.t. u_lower <= u(k) <= u_upper                    (simple bounds on z)
-         x_lower <= x(k) <= x_upper,  k = 1..N-1       (general rows, finite sides only)
-         x(N) - xO = T z + Tth theta = 0               (terminal "zero": equalities)
+    min  1/2 z'H z + (F theta)'z                                  (+ a constant)
+    s.t. u_lower + tu(k) <= u(k) <= u_upper - tu(k)               (simple bounds on z)
+         x_lower + tx(k) <= x(k) <= x_upper - tx(k),  k = 1..N-1  (general rows, finite sides only)
+         x(N) - xO = T z + Tth theta = 0          (terminal "zero": equalities)
+         Hf (T z + Tth theta) <= hf               (terminal "polytope": general rows, last)
     and for terminal "ellipsoid":  d'S d <= level,  d = T z + Tth theta (kept in T, Tth).
 
 H = 2 (sum_k Gamma_k'Q_k Gamma_k + Rbar), Q_k = Q (k < N), Q_N = S, is positive definite
@@ -18,11 +19,18 @@ because R is. Its blocks are sums along the block diagonals of one Gram matrix
 ``A^l W``); the columns of F in (x0, load) come from one backward (adjoint) recursion.
 Cost at M areas (n = 4M, m = M): O(N^2 m^2 n + N n^3) flops and O(N m (N m + n)) memory;
 no (N n) x (N n) matrix is formed.
+
+Exogenous decisions: with ``decide_w_from=j`` the exogenous inputs ``w(j..N-1)`` are
+decision variables appended to z (k-major) instead of parameters, e.g. the copies of its
+neighbours' trajectories that a consensus scheme's local problem chooses. Their rows of
+the cost's full Hessian in ``(z, theta)`` come from the same Gram and adjoint formulas with
+``W`` in place of ``B`` (the derivation: ``docs/theory/local_problems.md``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -42,16 +50,50 @@ class CondensedQp:
     ----------
     problem : MpcProblem
     qp : ParametricQp
-        The QP in z = u(0..N-1) and theta = (x0, load, w(0..N-1)).
-    T : ndarray, shape (n, N m)
-        x(N) - xO = T z + Tth theta.
-    Tth : ndarray, shape (n, n_theta)
+        The QP in its decisions ``y = (u(0..N-1), decided entries of theta)`` and its
+        parameters (the other entries of theta, in order, then any trailing parameters
+        added by :meth:`with_parameters`).
+    T : ndarray, shape (n, qp.nz)
+        x(N) - xO = T y + Tth p.
+    Tth : ndarray, shape (n, qp.nth)
+    decided : ndarray of int
+        Entries of theta = (x0, load, w(0..N-1)) that are decisions (empty by default).
     """
 
     problem: MpcProblem
     qp: ParametricQp
     T: np.ndarray
     Tth: np.ndarray
+    decided: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+
+    def in_qp(self, Gz: np.ndarray, Gth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A map ``Gz z + Gth theta`` (z = u(0..N-1), theta of the problem) in the QP's
+        decisions and parameters: ``(Gy, Gp)``."""
+        return _split(Gz, Gth, self.decided, self.qp.nth)
+
+    def predicted(self, k: int, rows=None) -> tuple[np.ndarray, np.ndarray]:
+        """x(k)[rows] = Gy y + Gp p (:func:`predicted_states` in the QP's coordinates)."""
+        return self.in_qp(*predicted_states(self.problem, k, rows))
+
+    def with_parameters(self, count: int) -> CondensedQp:
+        """The same problem with ``count`` trailing parameters (zero columns)."""
+        Tth = np.hstack((self.Tth, np.zeros((self.Tth.shape[0], int(count)))))
+        return dataclasses.replace(self, qp=self.qp.with_parameters(count), Tth=Tth)
+
+    def add_cost(self, Gy: np.ndarray, Gp: np.ndarray, weight=1.0) -> CondensedQp:
+        """The problem with the cost ``1/2 r' diag(weight) r``, ``r = Gy y + Gp p``, added
+        (:meth:`pnsmpc.qp.parametric.ParametricQp.add_cost`)."""
+        return dataclasses.replace(self, qp=self.qp.add_cost(Gy, Gp, weight=weight))
+
+
+def _split(Gz: np.ndarray, Gth: np.ndarray, decided: np.ndarray, nth: int) -> tuple[np.ndarray, np.ndarray]:
+    """(Gz, Gth) with the ``decided`` columns of Gth moved to decisions; Gth padded to ``nth``."""
+    if not decided.size and Gth.shape[1] == nth:
+        return Gz, Gth
+    keep = np.setdiff1d(np.arange(Gth.shape[1]), decided)
+    Gp = np.zeros((Gth.shape[0], nth))
+    Gp[:, :keep.size] = Gth[:, keep]
+    return np.hstack((Gz, Gth[:, decided])), Gp
 
 
 def _times(Q: np.ndarray, X: np.ndarray) -> np.ndarray:
@@ -119,10 +161,10 @@ def _free_response(pb: MpcProblem, A) -> np.ndarray:
     return Phi
 
 
-def _gradient_x0_load(pb: MpcProblem, A, Phi: np.ndarray) -> np.ndarray:
-    """Columns of F in (x0, load): 2 B' Lam_{i+1} - 2 R [0, Eu], by the adjoint recursion
+def _adjoint(pb: MpcProblem, A, Phi: np.ndarray) -> np.ndarray:
+    """Lam_{i+1} for i = 0..N-1 as ``lam[:, i]``, shape (n, N, n+p), by the adjoint recursion
     Lam_k = Q_k (Phi_k - [0, Ex]) + A' Lam_{k+1}, Lam_N = S (Phi_N - [0, Ex])."""
-    n, m, p, N = pb.n, pb.m, pb.p, pb.N
+    n, p, N = pb.n, pb.p, pb.N
 
     def shifted(k: int) -> np.ndarray:  # Phi_k - [0, Ex]
         out = Phi[k].copy()
@@ -135,6 +177,13 @@ def _gradient_x0_load(pb: MpcProblem, A, Phi: np.ndarray) -> np.ndarray:
     for i in range(N - 2, -1, -1):
         cur = _times(pb.Q, shifted(i + 1)) + A.T @ cur
         lam[:, i] = cur
+    return lam
+
+
+def _gradient_x0_load(pb: MpcProblem, A, Phi: np.ndarray) -> np.ndarray:
+    """Columns of F in (x0, load): 2 B' Lam_{i+1} - 2 R [0, Eu] (:func:`_adjoint`)."""
+    n, m, p, N = pb.n, pb.m, pb.p, pb.N
+    lam = _adjoint(pb, A, Phi)
     F = (pb.B.T @ lam.reshape(n, N * (n + p))).reshape(m, N, n + p)
     del lam
     RUO = np.hstack((np.zeros((m, n)), pb.R @ pb.Eu))
@@ -158,6 +207,9 @@ def _state_rows(pb: MpcProblem, P: np.ndarray, Pw: np.ndarray, Phi: np.ndarray):
                 Pw[k - 1::-1, idx].transpose(1, 0, 2).reshape(ni, k * q)
     lo = np.tile(pb.x_lower[idx], N - 1)
     up = np.tile(pb.x_upper[idx], N - 1)
+    if pb.x_tightening is not None:
+        lo += pb.x_tightening[:, idx].ravel()
+        up -= pb.x_tightening[:, idx].ravel()
     # x(k)_i = rows z + rows_th theta in [lo, up]  <=>  lo - rows_th theta <= rows z <= up - ...
     return rows.reshape(-1, N * m), lo, up, -rows_th.reshape(-1, nth)
 
@@ -188,10 +240,27 @@ def _hessian(pb: MpcProblem, P: np.ndarray) -> np.ndarray:
     return out
 
 
-def build_condensed(problem: MpcProblem) -> CondensedQp:
-    """Build the condensed QP of ``problem`` (numpy assembly, see the module docstring)."""
+def build_condensed(problem: MpcProblem, decide_w_from: int | None = None) -> CondensedQp:
+    """Build the condensed QP of ``problem`` (numpy assembly, see the module docstring).
+
+    Parameters
+    ----------
+    problem : MpcProblem
+    decide_w_from : int, optional
+        ``j`` in 0..N: the exogenous inputs w(j..N-1) are decision variables, appended to
+        z (k-major), and theta keeps (x0, load, w(0..j-1)); None (default): all of w is
+        in theta.
+
+    Raises
+    ------
+    ModelError
+        For a ``decide_w_from`` outside 0..N.
+    """
     pb = problem
     N, m, q = pb.N, pb.m, pb.q
+    if decide_w_from is not None and (isinstance(decide_w_from, bool) or int(decide_w_from) != decide_w_from
+                                      or not 0 <= int(decide_w_from) <= N):
+        raise ModelError(f"decide_w_from is {decide_w_from!r} but should be an integer in 0..{N}")
     A = _operator(pb.A)
     P = _powers(A, pb.B, N)
     Pw = _powers(A, pb.W, N)
@@ -207,9 +276,51 @@ def build_condensed(problem: MpcProblem) -> CondensedQp:
         Aeq, beq, Eeq = T, np.zeros(pb.n), -Tth
     else:
         Aeq, beq, Eeq = np.zeros((0, N * m)), np.zeros(0), np.zeros((0, pb.n_theta))
-    qp = ParametricQp(H=H, F=F, lbz=np.tile(pb.u_lower, N), ubz=np.tile(pb.u_upper, N),
-                      A=Ag, lba=lba, uba=uba, Ath=Ath, Aeq=Aeq, beq=beq, Eeq=Eeq)
-    return CondensedQp(problem=pb, qp=qp, T=T, Tth=Tth)
+    if pb.terminal == "polytope":  # Hf (T z + Tth theta) <= hf
+        Ag, Ath = np.vstack((Ag, pb.Hf @ T)), np.vstack((Ath, -(pb.Hf @ Tth)))
+        lba, uba = np.concatenate((lba, np.full(pb.hf.size, -np.inf))), np.concatenate((uba, pb.hf))
+    lbz, ubz = np.tile(pb.u_lower, N), np.tile(pb.u_upper, N)
+    if pb.u_tightening is not None:
+        lbz += pb.u_tightening.ravel()
+        ubz -= pb.u_tightening.ravel()
+    qp = ParametricQp(H=H, F=F, lbz=lbz, ubz=ubz, A=Ag, lba=lba, uba=uba, Ath=Ath, Aeq=Aeq, beq=beq, Eeq=Eeq)
+    cq = CondensedQp(problem=pb, qp=qp, T=T, Tth=Tth)
+    if decide_w_from is None or int(decide_w_from) == N or not q:
+        return cq
+    return _decide_exogenous(cq, A, Pw, Phi, int(decide_w_from))
+
+
+def _decide_exogenous(cq: CondensedQp, A, Pw: np.ndarray, Phi: np.ndarray, first: int) -> CondensedQp:
+    """``cq`` with w(first..N-1) moved from theta to the decisions (module docstring).
+
+    The cost in (z, theta) is ``1/2 z'Hz + z'F theta + 1/2 theta'H_tt theta``; the rows of
+    ``H_tt`` of w are ``2 W' Lam`` in (x0, load) (:func:`_adjoint`) and
+    ``2 sum_k Gamma^w_k' Q_k Gamma^w_k`` in w (:func:`_cross`).
+    """
+    pb, qp = cq.problem, cq.qp
+    n, p, N, q = pb.n, pb.p, pb.N, pb.q
+    off = n + p
+    decided = np.arange(off + first * q, off + N * q)
+    keep = np.setdiff1d(np.arange(pb.n_theta), decided)
+    lam = _adjoint(pb, A, Phi)
+    Hw = np.empty((N * q, pb.n_theta))  # the rows of H_tt of w(0..N-1)
+    Hw[:, :off] = 2.0 * (pb.W.T @ lam.reshape(n, N * off)).reshape(q, N, off).transpose(1, 0, 2).reshape(N * q, off)
+    Hw[:, off:] = 2.0 * _cross(Pw, Pw, pb.Q, pb.S)
+    Hd = Hw[decided - off]
+    nz, nd = qp.nz, decided.size
+    H = np.empty((nz + nd, nz + nd))
+    H[:nz, :nz] = qp.H
+    H[:nz, nz:] = qp.F[:, decided]
+    H[nz:, :nz] = qp.F[:, decided].T
+    H[nz:, nz:] = 0.5 * (Hd[:, decided] + Hd[:, decided].T)
+    A_y, Ath_p = _split(qp.A, -qp.Ath, decided, keep.size)  # A z - Ath theta within [lba, uba]
+    Aeq_y, Eeq_p = _split(qp.Aeq, -qp.Eeq, decided, keep.size)  # Aeq z - Eeq theta = beq
+    T, Tth = _split(cq.T, cq.Tth, decided, keep.size)
+    free = np.full(nd, np.inf)
+    out = ParametricQp(H=H, F=np.vstack((qp.F[:, keep], Hd[:, keep])),
+                       lbz=np.concatenate((qp.lbz, -free)), ubz=np.concatenate((qp.ubz, free)),
+                       A=A_y, lba=qp.lba, uba=qp.uba, Ath=-Ath_p, Aeq=Aeq_y, beq=qp.beq, Eeq=-Eeq_p)
+    return CondensedQp(problem=pb, qp=out, T=T, Tth=Tth, decided=decided)
 
 
 def predicted_states(problem: MpcProblem, k: int, rows=None) -> tuple[np.ndarray, np.ndarray]:
@@ -244,7 +355,7 @@ def predicted_states(problem: MpcProblem, k: int, rows=None) -> tuple[np.ndarray
     Gz = np.zeros((idx.size, pb.N * pb.m))
     Gth = np.zeros((idx.size, pb.n_theta))
     load = np.zeros((pb.n, pb.p))
-    for l in range(k):  # sum_{l<k} A^l L
+    for _ in range(k):  # sum_{l<k} A^l L
         load = pb.A @ load + pb.L
     if k:
         Gz[:, :k * pb.m] = P[::-1][:, idx].transpose(1, 0, 2).reshape(idx.size, -1)

@@ -1,28 +1,27 @@
 """Distributed terminal ingredients of a power network (block-diagonal S, local gains), via :mod:`lmi`.
 
 Glue between a :class:`~pnsmpc.network.network.Network` and :mod:`lmi.distributed`: each
-area is one subsystem with its own ``Dss`` blocks (``A_ii``, ``b_i`` and the angle
-columns ``a_ij`` of its neighbours, computed area by area: O(M) work and memory, so
-M = 1000 is fine), ``Q_i``, ``R_i``, the bound ``|dtheta_i| <= theta_max_i`` and
-``|K_i x_i| <= u_max_i - input_margin_i``. The coupling output of an area is its angle.
+area is one subsystem with its own ``Dss`` blocks (``A_ii``, ``B_i`` and the angle columns
+of its ``A_ij``: :attr:`pnsmpc.model.discretize.DiscreteModel.partition`, computed area by
+area, O(M + E) work and memory, so M = 1000 is fine), ``Q_i``, ``R_i``, the bound
+``|dtheta_i| <= theta_max_i`` and ``|K_i x_i| <= u_max_i - input_margin_i``. The coupling
+output of an area is its angle.
 
-For a distributed MPC with ``--mpc diag`` (engineer E's admm controller) call
-:func:`distributed_terminal` and use, per area id ``i``, ``S[i]`` (4 x 4) and the
+A distributed MPC with block-diagonal terminal ingredients (``--mpc diag``) calls
+:func:`distributed_terminal` and uses, per area id ``i``, ``S[i]`` (4 x 4), ``K[i]`` and the
 network level ``network_level``: the terminal set is
-``{x : sum_i x_i' S_i x_i <= network_level}``, imposed as ``x_i(N)' S_i x_i(N) <= alpha_i``
-with local variables ``alpha_i >= 0`` and ``sum_i alpha_i <= network_level`` (see
-:mod:`lmi.distributed` for why this set, and not the product of the local ellipsoids
-``levels[i]``, is invariant). ``certificate.passed`` is the global check. On events,
-:func:`plug_in` and :func:`unplug` redesign only the areas that must.
+``{x : sum_i x_i' S_i x_i <= network_level}``, imposed as ``x_i(N)' S_i x_i(N) <= c_i``
+with local levels ``c_i >= 0``, ``sum_i c_i <= network_level`` (see :mod:`lmi.distributed`
+for why this set, and not the product of the local ellipsoids ``levels[i]``, is
+invariant). ``certificate.passed`` is the global check. On events, :func:`plug_in` and
+:func:`unplug` redesign only the areas that must.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from functools import lru_cache
 
-import casadi as ca
 import numpy as np
 
 from lmi import LmiError
@@ -36,14 +35,12 @@ from lmi.distributed import (
     design_distributed,
 )
 from pnsmpc.errors import DesignError
-from pnsmpc.model.area import area_function
-from pnsmpc.model.discretize import zoh
+from pnsmpc.model.continuous import continuous_model
+from pnsmpc.model.discretize import discretize
 from pnsmpc.network.layout import STATES_PER_AREA, THETA
 from pnsmpc.network.network import Network
 
-__all__ = ["DistributedTerminal", "area_dss_blocks", "area_subsystems", "distributed_terminal", "plug_in", "unplug"]
-
-
+__all__ = ["DistributedTerminal", "area_subsystems", "distributed_terminal", "plug_in", "unplug"]
 
 
 @dataclass
@@ -70,38 +67,6 @@ class DistributedTerminal:
     network_level: float
     certificate: GlobalCertificate
     design: DistributedDesign
-
-
-@lru_cache(maxsize=32)
-def _jacobian_function(n_neighbours: int) -> ca.Function:
-    """(H, R, D, Tt, Tg, P) -> Jacobians of one area's dynamics in (x, u, dP_L, theta_nb), per degree."""
-    f = area_function(n_neighbours)
-    x = ca.SX.sym("x", STATES_PER_AREA)
-    u, load, th = ca.SX.sym("u"), ca.SX.sym("l"), ca.SX.sym("th", n_neighbours)
-    par = [ca.SX.sym(name) for name in ("H", "R", "D", "Tt", "Tg")]
-    P = ca.SX.sym("P", n_neighbours)
-    xdot = f(x, u, load, th, *par, P)
-    return ca.Function("area_jacobians", [*par, P], [ca.jacobian(xdot, v) for v in (x, u, load, th)])
-
-
-def _area_jacobians(network: Network, index: int) -> tuple[np.ndarray, ...]:
-    """Continuous A_ii, b_i, l_i and the neighbour-angle columns of area ``index`` (CasADi Jacobians)."""
-    area, nb = network.areas[index], network.neighbours(index)
-    out = _jacobian_function(len(nb))(area.H, area.R, area.D, area.Tt, area.Tg, [p for _, p in nb])
-    return tuple(np.array(ca.densify(J)).reshape(STATES_PER_AREA, -1) for J in out)
-
-
-def area_dss_blocks(network: Network, index: int, Ts: float | None = None) -> tuple[np.ndarray, ...]:
-    """Area ``index``'s ``Dss`` blocks from its own data: ``(A_ii, b_i, l_i, a)``.
-
-    The zero-order hold of area i alone with ``u_i``, ``dP_L_i`` and the neighbours'
-    angles held (the ``Dss`` scheme of :func:`pnsmpc.model.discretize.discretize`,
-    restricted to the nonzero columns); ``a[:, r]`` is the angle column of ``A_ij`` for
-    the r-th neighbour of :meth:`Network.neighbours`.
-    """
-    Ac, b, l, th = _area_jacobians(network, index)
-    Ad, G = zoh(Ac, np.hstack([b, l, th]), network.Ts if Ts is None else Ts)
-    return Ad, G[:, :1], G[:, 1:2], G[:, 2:]
 
 
 def _margins(network: Network, input_margin) -> np.ndarray:
@@ -137,16 +102,16 @@ def area_subsystems(network: Network, input_margin: np.ndarray | Mapping | None 
     Q, R = np.diag(network.mpc.Q), np.array([[network.mpc.R]])
     H = np.zeros((1, STATES_PER_AREA))
     H[0, THETA] = 1.0
+    blocks = discretize(continuous_model(network), "Dss", network.Ts if Ts is None else Ts).partition
     subs = {}
-    for i, area in enumerate(network.areas):
-        Ad, b, _, a = area_dss_blocks(network, i, Ts)
-        coupling = {network.areas[j].id: a[:, r:r + 1] for r, (j, _) in enumerate(network.neighbours(i))}
+    for i, (area, b) in enumerate(zip(network.areas, blocks.blocks)):
+        coupling = {network.area_ids[j]: Aij[:, THETA:THETA + 1] for j, Aij in b.A_ij.items()}
         xb = np.full(STATES_PER_AREA, np.inf)
         xb[THETA] = area.theta_max
         ub = area.u_max - margin[i]
         if not ub > 0:
             raise DesignError(None, f"area {area.id}: u_max - input_margin = {ub:.3g} must be > 0")
-        subs[area.id] = Subsystem(Ad, b, Q, R, H, coupling, xb, np.array([ub]))
+        subs[area.id] = Subsystem(b.A_ii, b.B_i, Q, R, H, coupling, xb, np.array([ub]))
     return subs
 
 

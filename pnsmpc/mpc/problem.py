@@ -1,34 +1,29 @@
-"""The centralized MPC problem P^N(x(t)) of the HYCON2 power-network benchmark.
+"""The MPC problem P^N of the HYCON2 power-network benchmark, and of any linear system.
 
 Riverso & Ferrari-Trecate (2012), section 2.  For the current state ``x0`` and the
 current load ``l`` (held constant over the horizon) the controller solves::
 
     min  sum_{k=0}^{N-1} (x(k)-xO)'Q(x(k)-xO) + (u(k)-uO)'R(u(k)-uO) + (x(N)-xO)'S(x(N)-xO)
     s.t. x(0) = x0,  x(k+1) = A x(k) + B u(k) + L l + W w(k),
-         x_lower <= x(k) <= x_upper        k = 1..N-1  (x(0) is given data, not constrained)
-         u_lower <= u(k) <= u_upper        k = 0..N-1
+         x_lower + tx(k) <= x(k) <= x_upper - tx(k)    k = 1..N-1  (x(0) is data, not constrained)
+         u_lower + tu(k) <= u(k) <= u_upper - tu(k)    k = 0..N-1
          terminal "zero":      x(N) = xO             (and S = 0)
          terminal "ellipsoid": (x(N)-xO)'S(x(N)-xO) <= level
+         terminal "polytope":  Hf (x(N)-xO) <= hf
     with xO = Ex @ l and uO = Eu @ l.
 
-Only ``u(0)`` is applied.  The problem is generic: any ``n``, ``m``, ``p``.
+Only ``u(0)`` is applied.  The problem is generic: any ``n``, ``m``, ``p``.  The
+tightenings ``tx(k)``, ``tu(k)`` (default zero) are the constraint tightening of a tube MPC.
 
 Exogenous input
 ---------------
 ``W`` (n x q, default none: q = 0) brings in a horizon-varying exogenous input
 ``w(0), ..., w(N-1)`` that the controller receives at each step together with x0 and l:
-the neighbours' predicted angles of a distributed scheme, consensus copies, prices. The
+a local controller's neighbours' predicted angles or its held tie-line flow. The
 parametric QP is then in ``theta = (x0, l, w(0), ..., w(N-1))`` (n + p + N q). The
-equilibrium (xO, uO) stays Ex l, Eu l: w is a deviation the controller reacts to.
-
-A local controller that needs cost terms on the exogenous copies (e.g. the ADMM
-augmented-Lagrangian term rho/2 ||theta_i(k) - z(k) + y(k)||^2 on its predicted angles,
-with z, y given) builds the condensed QP with
-:func:`pnsmpc.mpc.condensed.build_condensed`, gets the affine map of the chosen
-predicted states with :func:`pnsmpc.mpc.condensed.predicted_states`, and adds the term
-with :meth:`pnsmpc.qp.parametric.ParametricQp.add_cost` (after
-:meth:`~pnsmpc.qp.parametric.ParametricQp.with_parameters` for z - y, and
-:meth:`~pnsmpc.qp.parametric.ParametricQp.with_variables` for extra decision variables).
+equilibrium (xO, uO) stays Ex l, Eu l: w is a deviation the controller reacts to. A
+trailing part of the trajectory may instead be decided by the QP (a consensus scheme's
+copies of its neighbours' trajectories): :func:`pnsmpc.mpc.condensed.build_condensed`.
 """
 
 from __future__ import annotations
@@ -39,15 +34,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from pnsmpc.errors import ModelError
+from pnsmpc.network.layout import PM, PV, STATES_PER_AREA, THETA
 from pnsmpc.settings import PD_TOL, PSD_TOL, SYMMETRY_ATOL, SYMMETRY_RTOL
 
 __all__ = ["MpcProblem", "mpc_problem", "TERMINALS"]
 
-TERMINALS = ("zero", "ellipsoid")
-
-
-
-
+TERMINALS = ("zero", "ellipsoid", "polytope")
 
 
 def _matrix(name: str, value, shape: tuple[int, int]) -> np.ndarray:
@@ -118,13 +110,21 @@ class MpcProblem:
         Bounds (infinite entries are no bound); state bounds hold at k = 1..N-1.
     Ex, Eu : ndarray, shapes (n, p), (m, p)
         Equilibrium maps xO = Ex l, uO = Eu l.
-    terminal : {"zero", "ellipsoid"}
+    terminal : {"zero", "ellipsoid", "polytope"}
     S : ndarray, shape (n, n), optional
         Terminal weight (and ellipsoid shape); zero for "zero".
     level : float
         Terminal ellipsoid level.
     W : ndarray, shape (n, q), optional
         Exogenous-input matrix; None (the default) means q = 0.
+    x_tightening : ndarray, shape (N-1, n), optional
+        ``tx(k)`` of the state bounds at k = 1..N-1 (row k-1), >= 0; None: zero.
+    u_tightening : ndarray, shape (N, m), optional
+        ``tu(k)`` of the input bounds at k = 0..N-1, >= 0; None: zero.
+    Hf : ndarray, shape (r, n), optional
+        Rows of the terminal polytope (terminal "polytope" only).
+    hf : ndarray, shape (r,), optional
+        Its right-hand sides.
     """
 
     A: np.ndarray
@@ -143,6 +143,10 @@ class MpcProblem:
     S: np.ndarray | None = None
     level: float = 1.0
     W: np.ndarray | None = None
+    x_tightening: np.ndarray | None = None
+    u_tightening: np.ndarray | None = None
+    Hf: np.ndarray | None = None
+    hf: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.A, self.B, self.L = _dims(self.A, self.B, self.L)
@@ -157,6 +161,7 @@ class MpcProblem:
             raise ModelError(f"N is {self.N!r} but should be an integer >= 1")
         self.N = int(self.N)
         self._check_bounds(n, m)
+        self._check_tightening()
         self.Ex = _matrix("Ex", self.Ex, (n, p))
         self.Eu = _matrix("Eu", self.Eu, (m, p))
         self._check_terminal(n)
@@ -175,6 +180,21 @@ class MpcProblem:
         if np.any(self.u_lower > self.u_upper):
             raise ModelError("u_lower should be <= u_upper elementwise")
 
+    def _check_tightening(self) -> None:
+        for name, lower, upper, steps in (("x_tightening", self.x_lower, self.x_upper, self.N - 1),
+                                          ("u_tightening", self.u_lower, self.u_upper, self.N)):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            t = _matrix(name, value, (steps, lower.size))
+            if np.any(t < 0.0):
+                raise ModelError(f"{name} should be >= 0 (found {t.min():.3g})")
+            with np.errstate(invalid="ignore"):  # inf - t stays inf
+                empty = np.flatnonzero((lower + t > upper - t).any(axis=1))
+            if empty.size:
+                raise ModelError(f"{name}[{empty[0]}] leaves no room between the bounds")
+            setattr(self, name, t)
+
     def _check_terminal(self, n: int) -> None:
         if self.terminal not in TERMINALS:
             raise ModelError(f"terminal is {self.terminal!r} but should be one of {TERMINALS}")
@@ -190,6 +210,24 @@ class MpcProblem:
         self.level = float(self.level)
         if not np.isfinite(self.level) or self.level <= 0.0:
             raise ModelError(f"level is {self.level!r} but should be finite and > 0")
+        if self.terminal == "polytope":
+            self._check_polytope(n)
+        elif self.Hf is not None or self.hf is not None:
+            raise ModelError(f"Hf and hf belong to terminal 'polytope', not {self.terminal!r}")
+
+    def _check_polytope(self, n: int) -> None:
+        if self.Hf is None or self.hf is None:
+            raise ModelError("terminal 'polytope' needs Hf and hf")
+        Hf = np.array(self.Hf, dtype=float)
+        if Hf.ndim != 2 or Hf.shape[1] != n:
+            raise ModelError(f"Hf has shape {Hf.shape} but should be (r, {n})")
+        self.Hf = _matrix("Hf", Hf, Hf.shape)
+        hf = np.array(self.hf, dtype=float)
+        if hf.shape != (Hf.shape[0],):
+            raise ModelError(f"hf has shape {hf.shape} but should be ({Hf.shape[0]},)")
+        if not np.all(np.isfinite(hf)):
+            raise ModelError("hf contains non-finite entries")
+        self.hf = hf
 
     @property
     def n(self) -> int:
@@ -278,22 +316,22 @@ class MpcProblem:
         """
         B = np.asarray(B, dtype=float)
         M = B.shape[1] if B.ndim == 2 else 0
-        n = 4 * M
+        n = STATES_PER_AREA * M
         if B.ndim != 2 or B.shape[0] != n or M == 0:
-            raise ModelError(f"B has shape {B.shape} but should be (4*M, M) with M >= 1")
+            raise ModelError(f"B has shape {B.shape} but should be ({STATES_PER_AREA}*M, M) with M >= 1")
         q_diag = np.asarray(q_diag, dtype=float)
-        if q_diag.shape != (4,):
-            raise ModelError(f"q_diag has shape {q_diag.shape} but should be (4,)")
+        if q_diag.shape != (STATES_PER_AREA,):
+            raise ModelError(f"q_diag has shape {q_diag.shape} but should be ({STATES_PER_AREA},)")
         theta_max = _vector("theta_max", theta_max, M)
         u_max = _vector("u_max", u_max, M)
         if np.any(theta_max <= 0) or np.any(u_max <= 0):
             raise ModelError("theta_max and u_max should be > 0")
         Ex = np.zeros((n, M))
         for i in range(M):
-            Ex[4 * i + 2, i] = 1.0
-            Ex[4 * i + 3, i] = 1.0
+            Ex[STATES_PER_AREA * i + PM, i] = 1.0
+            Ex[STATES_PER_AREA * i + PV, i] = 1.0
         x_upper = np.full(n, np.inf)
-        x_upper[0::4] = theta_max
+        x_upper[THETA::STATES_PER_AREA] = theta_max
         if terminal in ("full", "diag"):
             terminal = "ellipsoid"
         return cls(A=A, B=B, L=L, Q=np.diag(np.tile(q_diag, M)), R=float(r) * np.eye(M), N=N,

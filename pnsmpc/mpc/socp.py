@@ -1,9 +1,10 @@
 """Exact handling of the ellipsoidal terminal set X_f = {x : (x-xO)'S(x-xO) <= level}.
 
-The controller first solves the QP without the ellipsoid; when its x(N) lies in X_f
-that point is the optimum of the full problem (a relaxation's optimum that is feasible).
-Otherwise the ellipsoid is active and :class:`EllipsoidSocp` solves the second-order-cone
-problem with Clarabel (native API, condensed data), then *polishes* it: Newton's method
+:class:`CondensedSolver` first solves the QP without the ellipsoid (verified,
+:class:`~pnsmpc.qp.verified.VerifiedQpSolver`); when its x(N) lies in X_f that point is the
+optimum of the full problem (a relaxation's optimum that is feasible). Otherwise the
+ellipsoid is active and :class:`EllipsoidSocp` solves the second-order-cone problem with
+Clarabel (native API, condensed data), then *polishes* it: Newton's method
 on the KKT equations of the active set (linear rows W held with equality, ellipsoid
 held with equality, multipliers lam_W and mu)::
 
@@ -13,6 +14,7 @@ held with equality, multipliers lam_W and mu)::
 followed by a full KKT check (signs of lam and mu, all slacks).  The polished point is
 exact to ~1e-12.  Clarabel's point (``Solved`` or ``AlmostSolved``) is only the start of the
 polish: when polishing fails, no point is returned (the controller falls back and says so).
+The level may change from one solve to the next (a distributed controller's local levels).
 """
 
 from __future__ import annotations
@@ -25,9 +27,21 @@ import scipy.sparse as sp
 
 from pnsmpc.mpc.condensed import CondensedQp
 from pnsmpc.qp.clarabel_solver import clarabel_settings, clarabel_solve
-from pnsmpc.settings import POLISH_ACCEPT_TOL, POLISH_ITERATIONS, POLISH_TOL, SIGN_TOL, TIGHT_SLACK_TOL
+from pnsmpc.qp.solution import QpSolution
+from pnsmpc.qp.verified import VerifiedQpSolver
+from pnsmpc.settings import (
+    LAW_CACHE_SIZE,
+    MAX_LAW_TRIES,
+    POLISH_ACCEPT_TOL,
+    POLISH_ITERATIONS,
+    POLISH_TOL,
+    SIGN_TOL,
+    TERMINAL_LEVEL_RTOL,
+    TIGHT_SLACK_TOL,
+    VERIFY_TOL,
+)
 
-__all__ = ["EllipsoidSocp", "SocpResult"]
+__all__ = ["CondensedSolver", "EllipsoidSocp", "SocpResult"]
 
 
 @dataclass
@@ -73,10 +87,14 @@ class EllipsoidSocp:
         d = self.condensed.T @ z + self.condensed.Tth @ theta
         return float(d @ self.S @ d)
 
-    def solve(self, theta: np.ndarray) -> SocpResult:
-        """Clarabel, then polishing; ``ok`` only for a verified polished point."""
+    def solve(self, theta: np.ndarray, level: float | None = None) -> SocpResult:
+        """Clarabel, then polishing; ``ok`` only for a verified polished point.
+
+        ``level``: of the ellipsoid at this solve (default the problem's).
+        """
         qp, rows = self.qp, self.qp.rows
-        b = np.concatenate((rows.b0 + rows.bth @ theta, [np.sqrt(self.level)],
+        level = self.level if level is None else float(level)
+        b = np.concatenate((rows.b0 + rows.bth @ theta, [np.sqrt(level)],
                             self.Lc.T @ (self.condensed.Tth @ theta)))
         sol = clarabel_solve(self._solver, self._P, qp.gradient(theta), self._A, b, self._cones,
                              self._settings)
@@ -90,18 +108,20 @@ class EllipsoidSocp:
         r = rows.count
         slack = rows.b0 + rows.bth @ theta - rows.Ain @ z
         W = tuple(int(i) for i in np.flatnonzero((slack <= TIGHT_SLACK_TOL) & (y[:r] > SIGN_TOL)))
-        mu0 = y[r] / (2.0 * np.sqrt(self.level))
-        res = self.polish(theta, z, W, y[list(W)] if W else np.zeros(0), mu0)
+        mu0 = y[r] / (2.0 * np.sqrt(level))
+        res = self.polish(theta, z, W, y[list(W)] if W else np.zeros(0), mu0, level=level)
         if res is not None:
             return res
         # Polishing failed: the interior-point point is feasible at best, not verified optimal,
         # so it is not accepted (the controller falls back and says so).
-        primal = max(0.0, -slack.min(initial=0.0), self.terminal_value(z, theta) - self.level)
+        primal = max(0.0, -slack.min(initial=0.0), self.terminal_value(z, theta) - level)
         return SocpResult(False, z, False, status + " (polishing failed)", W, residual=primal)
 
-    def polish(self, theta, z, W, lam, mu, iters: int = POLISH_ITERATIONS, tol: float = POLISH_TOL):
+    def polish(self, theta, z, W, lam, mu, iters: int = POLISH_ITERATIONS, tol: float = POLISH_TOL,
+               level: float | None = None):
         """Newton on the active-set KKT equations; None unless the result verifies."""
         qp, rows, cq = self.qp, self.qp.rows, self.condensed
+        level = self.level if level is None else float(level)
         idx = np.array(W, dtype=int)
         Aw = rows.Ain[idx]
         nz, nw = qp.nz, idx.size
@@ -113,9 +133,9 @@ class EllipsoidSocp:
             gq = 2.0 * (cq.T.T @ Sd)
             r1 = qp.H @ z + g0 + Aw.T @ lam + mu * gq
             r2 = Aw @ z - (rows.b0[idx] + rows.bth[idx] @ theta)
-            r3 = d @ Sd - self.level
+            r3 = d @ Sd - level
             res = max(np.abs(r1).max() / (1.0 + np.abs(g0).max()), np.abs(r2).max(initial=0.0),
-                      abs(r3) / self.level)
+                      abs(r3) / level)
             if res <= tol:
                 break
             K = np.zeros((nz + nw + 1, nz + nw + 1))
@@ -136,3 +156,66 @@ class EllipsoidSocp:
                 and lam.min(initial=0.0) >= -SIGN_TOL and mu >= -SIGN_TOL):
             return None
         return SocpResult(True, z, True, "polished", W, lam, float(mu), float(res))
+
+
+class CondensedSolver:
+    """Verified optimum of a condensed problem, its ellipsoidal terminal set included.
+
+    The QP (without the ellipsoid) by :class:`~pnsmpc.qp.verified.VerifiedQpSolver`; for
+    the terminal "ellipsoid", when its x(N) leaves X_f (by more than
+    :data:`~pnsmpc.settings.TERMINAL_LEVEL_RTOL`), :class:`EllipsoidSocp` (built on first
+    need).
+
+    Parameters
+    ----------
+    condensed : CondensedQp
+    solver : str
+        The QP plugin (``"auto"``: :data:`~pnsmpc.settings.DEFAULT_QP_SOLVER`).
+    tol, cache_size, max_law_tries, options
+        Of the :class:`~pnsmpc.qp.verified.VerifiedQpSolver`.
+    """
+
+    def __init__(self, condensed: CondensedQp, solver: str = "auto", *, tol: float = VERIFY_TOL,
+                 cache_size: int = LAW_CACHE_SIZE, max_law_tries: int = MAX_LAW_TRIES,
+                 options: dict | None = None) -> None:
+        self.condensed = condensed
+        self.qp_solver = VerifiedQpSolver(condensed.qp, solver, cache_size=cache_size,
+                                          max_law_tries=max_law_tries, tol=tol, options=options)
+        self._socp: EllipsoidSocp | None = None
+
+    @property
+    def socp(self) -> EllipsoidSocp:
+        """The SOCP of the terminal ellipsoid (built on first use)."""
+        if self._socp is None:
+            self._socp = EllipsoidSocp(self.condensed)
+        return self._socp
+
+    def reset(self) -> None:
+        """Forget the cached laws and the plugin's warm start (:meth:`VerifiedQpSolver.reset`)."""
+        self.qp_solver.reset()
+
+    def terminal_value(self, z: np.ndarray, theta: np.ndarray) -> float:
+        """(x(N) - xO)' S (x(N) - xO) of the plan z at theta."""
+        d = self.condensed.T @ z + self.condensed.Tth @ theta
+        return float(d @ self.condensed.problem.S @ d)
+
+    def solve(self, theta: np.ndarray, level: float | None = None) -> QpSolution:
+        """The verified optimum at ``theta`` with the ellipsoid of ``level`` (default the
+        problem's); ``path`` is the QP's or ``"socp"`` (``extras["mu"]``: the ellipsoid's
+        multiplier). Not found: ``status`` ``"infeasible"`` or ``"solver_failed"``,
+        ``extras["detail"]`` the solver's words."""
+        sol = self.qp_solver.solve(theta)
+        if not sol.found:
+            return QpSolution(False, sol.status, None, extras={"detail": sol.extras.get("solver_status", "")})
+        pb = self.condensed.problem
+        level = pb.level if level is None else float(level)
+        if pb.terminal != "ellipsoid" or self.terminal_value(sol.z, theta) <= level * (1.0 + TERMINAL_LEVEL_RTOL):
+            return sol
+        res = self.socp.solve(theta, level)
+        if not res.ok:
+            status = "infeasible" if "infeas" in res.status.lower() else "solver_failed"
+            return QpSolution(False, status, None, extras={"detail": res.status})
+        qp = self.condensed.qp
+        lam_x, lam_a = qp.multipliers(res.W, res.lam, np.zeros(qp.ne))
+        return QpSolution(True, "optimal", res.z, lam_x, lam_a, res.W, res.residual, "socp",
+                          extras={"polished": res.polished, "mu": res.mu})
