@@ -25,7 +25,7 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["joint_feasibility"]
+__all__ = ["joint_feasibility", "neighbourhood"]
 
 
 def _view_map(key: tuple, label, p_first: int, size: int) -> np.ndarray:
@@ -42,6 +42,14 @@ def _svec_matrix(z: np.ndarray, n: int) -> np.ndarray:
             out[i, j] = out[j, i] = z[k] if i == j else z[k] / np.sqrt(2.0)
             k += 1
     return out
+
+
+def neighbourhood(nbrs: dict, center, hops: int) -> set:
+    """The labels within ``hops`` ties of ``center`` (``nbrs``: label -> neighbour labels)."""
+    keep = {center}
+    for _ in range(hops):
+        keep |= {j for a in keep for j in nbrs[a]}
+    return keep
 
 
 def joint_feasibility(locs: dict, areas: list, delta: float) -> dict:
@@ -120,9 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     subs, nbrs = validated(area_subsystems(net, np.abs(net.load_profile()).max(axis=0)))
     areas = list(subs)
     if args.center is not None:
-        keep = {args.center}
-        for _ in range(args.hops):
-            keep |= {j for a in keep for j in nbrs[a]}
+        keep = neighbourhood(nbrs, args.center, args.hops)
         areas = [a for a in subs if a in keep]
     scale, keys = _scale_of(subs), tie_keys(tuple(subs), nbrs)
     for w in args.weights:

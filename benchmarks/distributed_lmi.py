@@ -22,6 +22,7 @@ import sys
 import time
 
 import numpy as np
+import scipy.linalg
 
 from benchmarks.measure import getrusage_peak_mb
 
@@ -117,17 +118,18 @@ def compare_scenarios() -> list[dict]:
         tic = time.perf_counter()
         d = distributed_terminal(net, margin)
         t_d = time.perf_counter() - tic
-        S_d = np.zeros_like(c.S)
-        for i, a in enumerate(net.area_ids):
-            S_d[4 * i:4 * i + 4, 4 * i:4 * i + 4] = d.S[a]
-        n = S_d.shape[0]
-        logvol = lambda S, lev: 0.5 * n * np.log(lev) - 0.5 * np.linalg.slogdet(S)[1]  # noqa: E731
+        S_d = scipy.linalg.block_diag(*(d.S[a] for a in net.area_ids))
         rows.append({"scenario": net.name, "central_time": t_c, "distributed_time": t_d,
                      "trace_ratio": float(np.trace(S_d) / np.trace(c.S)),
                      "central_level": c.certificate.max_level, "distributed_level": d.network_level,
-                     "central_logvol": logvol(c.S, c.certificate.max_level),
-                     "distributed_logvol": logvol(S_d, d.network_level), "certified": d.certificate.passed})
+                     "central_logvol": _log_volume(c.S, c.certificate.max_level),
+                     "distributed_logvol": _log_volume(S_d, d.network_level), "certified": d.certificate.passed})
     return rows
+
+
+def _log_volume(S: np.ndarray, level: float) -> float:
+    """log of the volume of {x'Sx <= level} up to the unit ball's constant."""
+    return 0.5 * S.shape[0] * np.log(level) - 0.5 * np.linalg.slogdet(S)[1]
 
 
 def _child(kind: str, M: int, topology: str, seed: int, max_iterations: int, dense: bool = False) -> dict:

@@ -81,3 +81,17 @@ class Reference:
 @pytest.fixture(scope="session")
 def reference() -> Reference:
     return Reference()
+
+
+def short_pnp(net=None):
+    """The ``pnp`` scenario (or ``net``, a variant of it) in 15 samples instead of 150: every time
+    divided by 10 (area 5 joins at t = 5, area 4 leaves at t = 10), the same sequence of events
+    and load levels."""
+    import dataclasses
+
+    from pnsmpc.network.scenarios import load_scenario
+
+    net = load_scenario("pnp") if net is None else net
+    return dataclasses.replace(net, Tsim=net.Tsim // 10,
+                               events=tuple(dataclasses.replace(e, time=e.time // 10) for e in net.events),
+                               load_steps=tuple(dataclasses.replace(s, time=s.time // 10) for s in net.load_steps))

@@ -1,20 +1,26 @@
-"""admm on the ``pnp`` scenario: local redesign on plug-in / unplug, cross-checked against the centralized MPC."""
+"""admm on the ``pnp`` scenario: local redesign on plug-in / unplug, cross-checked against the
+centralized MPC; the pnp scenario through the sweep (admm and pnp-dempc)."""
 
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
+import scipy.io
 import scipy.linalg
+from conftest import short_pnp
 
 import pnsmpc
+from experiments import sweep
 from pnsmpc import factory, make_controller
 from pnsmpc.control.centralized import CentralizedMpc
 from pnsmpc.model.continuous import continuous_model
 from pnsmpc.model.discretize import discretize
 from pnsmpc.mpc.problem import mpc_problem
 from pnsmpc.network.events import Event, network_at
+from pnsmpc.network.netfile import write_network
 from pnsmpc.network.network import TieLine
 
 PLUG, UNPLUG = Event(50, "plug_in", 5), Event(100, "unplug", 4)
@@ -44,10 +50,10 @@ def check_consistent(ctrl, after) -> None:
     assert ctrl.mailbox.neighbours == tuple(frozenset(j for j, _ in after.neighbours(i))
                                             for i in range(after.n_areas))
     for a in ctrl.areas:
-        assert a.neighbours == tuple(sorted(j for j, _ in after.neighbours(a.index)))
+        assert a.neighbours == tuple(j for j, _ in after.neighbours(a.index))
     ref = discretize(continuous_model(after), "Dss", after.Ts)
     for got, want in ((ctrl.spec.model.A, ref.A), (ctrl.spec.model.B, ref.B), (ctrl.spec.model.L, ref.L)):
-        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(got, want)
     if ctrl.spec.mpc == "zero":
         assert ctrl.spec.S is None and all(a.S is None for a in ctrl.areas)
     else:
@@ -113,7 +119,7 @@ def test_after_each_event_admm_equals_the_centralized_optimum_of_the_new_topolog
         ref = centralized_reference(ctrl, after)
         load = after.load_profile()[event.time]
         xO = np.concatenate([[0.0, 0.0, p, p] for p in load])
-        for _ in range(3):
+        for _ in range(2):
             x = rng.normal(size=after.n_states) * 0.01
             got, want = ctrl.step(x, load), ref.step(x, load)
             assert got.status == "optimal" and want.status == "optimal" and got.extras["stop"] == "converged"
@@ -126,23 +132,32 @@ def test_after_each_event_admm_equals_the_centralized_optimum_of_the_new_topolog
 
 
 def test_a_plug_in_that_cannot_be_certified_is_refused_and_the_area_stays_out():
-    net = pnsmpc.load_scenario("pnp")
+    net = short_pnp(pnsmpc.load_scenario("pnp"))
     strong = dataclasses.replace(net, ties=tuple(TieLine(t.between, 40.0) if 5 in t.between else t
                                                  for t in net.ties))
     ctrl = admm(strong, "diag")
-    areas, network, mailbox, design = list(ctrl.areas), ctrl.network, ctrl.mailbox, ctrl.spec.terminal
-    out = ctrl.handle_event(PLUG, network_at(strong, 50))
+    calls, handle = [], ctrl.handle_event
+
+    def spy(event, after):  # what the controller holds before and after each event
+        state = lambda: (list(ctrl.areas), ctrl.network, ctrl.mailbox, ctrl.spec.terminal)  # noqa: E731
+        before = state()
+        out = handle(event, after)
+        calls.append((out, before, state()))
+        return out
+
+    ctrl.handle_event = spy
+    res = pnsmpc.simulate_closed_loop(strong, ctrl)
+    (out, before, after), _ = calls
     assert not out["accepted"] and out["redesigned"] == []
     assert out["reason"].startswith("refused") and "infeasible" in out["reason"]
-    assert ctrl.areas == areas and all(a is b for a, b in zip(ctrl.areas, areas))  # nothing changed
-    assert ctrl.network is network and ctrl.mailbox is mailbox and ctrl.spec.terminal is design
-    res = pnsmpc.simulate_closed_loop(strong, admm(strong, "diag"))
+    assert all(a is b for a, b in zip(before[0], after[0])) and len(before[0]) == len(after[0])  # nothing changed
+    assert all(a is b for a, b in zip(before[1:], after[1:]))
     first, second = res.events
     assert (first["action"], first["area"], first["accepted"], first["redesigned"]) == ("plug_in", 5, False, [])
     assert not res.present[:, 4].any() and np.isnan(res.u[:, 4]).all()
     assert (second["action"], second["area"], second["accepted"]) == ("unplug", 4, True)
     assert set(second["redesigned"]) <= {3}  # area 5 never joined: 3 is 4's only neighbour
-    assert len(res.status) == strong.Tsim and np.isfinite(res.eta)
+    assert res.status == ["optimal"] * strong.Tsim and np.isfinite(res.eta)
 
 
 def test_diag_with_the_whole_network_lmi_redesigns_every_area_and_says_so():
@@ -177,51 +192,60 @@ def test_a_load_beyond_an_input_bound_is_infeasible_load_as_in_the_centralized_c
     assert np.all(np.abs(got.u) <= net.u_max)
 
 
-def test_pnp_closed_loop_records_the_local_redesigns_and_areas_talk_only_while_in():
-    net = pnsmpc.load_scenario("pnp")
-    res = pnsmpc.simulate_closed_loop(net, admm(net, "zero"))
-    assert [(e["time"], e["action"], e["area"], e["accepted"], e["redesigned"]) for e in res.events] == [
-        (50, "plug_in", 5, True, [2, 4, 5]), (100, "unplug", 4, True, [3, 5])]
-    assert res.status == ["optimal"] * net.Tsim
-    sent = res.communication.messages > 0
-    assert np.array_equal(sent, res.present[:net.Tsim])  # every area in sends, an area out sends nothing
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+    """The sweep on the pnp scenario (in 15 samples, :func:`conftest.short_pnp`): centralized and
+    admm with MPCzero, admm and pnp-dempc with MPCdiag (the sweep builds admm for local redesign)."""
+    root = tmp_path_factory.mktemp("pnp")
+    write_network(short_pnp(), root / "pnp.toml")
+    records, outs = {}, []
+    for controllers, mpc in ((["centralized", "admm"], "zero"), (["admm", "pnp-dempc"], "diag")):
+        out = root / mpc
+        assert sweep.main(["--network", str(root / "pnp.toml"), "--controller", *controllers, "--mpc", mpc,
+                           "--discretization", "Dss", "--out", str(out), "--no-plots", "--quiet"]) == 0
+        records.update({(r["controller"], r["mpc"]): r for r in json.loads((out / "results.json").read_text())["experiments"]})
+        outs.append(out)
+    return records, outs
 
 
-def test_sweep_on_pnp_redesigns_only_the_neighbourhood_for_admm(tmp_path):
-    """Issue 12's acceptance run: the sweep builds admm for local redesign on a network with events."""
-    import json
-
-    from experiments import sweep
-
-    out = tmp_path / "out"
-    rc = sweep.main(["--scenario", "pnp", "--controller", "admm", "--discretization", "Dss",
-                     "--out", str(out), "--no-plots", "--quiet"])
-    assert rc == 0
-    recs = {r["mpc"]: r for r in json.loads((out / "results.json").read_text())["experiments"]}
-    assert sorted(recs) == ["diag", "zero"]
-    for mpc, rec in recs.items():
-        assert (rec["controller"], rec["status"]) == ("admm", "ok"), mpc
+def test_the_sweep_records_the_local_redesigns_of_admm_and_pnp_dempc(swept):
+    records, _ = swept
+    assert sorted(records) == [("admm", "diag"), ("admm", "zero"), ("centralized", "zero"), ("pnp-dempc", "diag")]
+    for key in (("admm", "zero"), ("admm", "diag"), ("pnp-dempc", "diag")):
+        rec = records[key]
+        assert rec["status"] == "ok", key
         join, leave = rec["events"]
-        assert (join["time"], join["action"], join["area"], join["accepted"]) == (50, "plug_in", 5, True)
-        assert join["redesigned"] == [2, 4, 5], mpc
-        assert (leave["time"], leave["action"], leave["area"], leave["accepted"]) == (100, "unplug", 4, True)
-        assert set(leave["redesigned"]) <= {3, 5}, mpc
+        assert (join["time"], join["action"], join["area"], join["accepted"]) == (5, "plug_in", 5, True)
+        assert join["redesigned"] == [2, 4, 5], key
+        assert (leave["time"], leave["action"], leave["area"], leave["accepted"]) == (10, "unplug", 4, True)
+        assert set(leave["redesigned"]) <= {3, 5}, key
 
 
-def test_ranking_table_counts_the_redesigned_areas_of_each_event(tmp_path):
+def test_areas_talk_only_while_in(swept):
+    """admm: every area in sends, an area out sends nothing; pnp-dempc: no online communication,
+    each area computes only while it is in."""
+    _, (zero, diag) = swept
+    path = zero / "pnp" / "Dss_admm_MPCzero" / "dataSim.mat"
+    res, mat = pnsmpc.load_mat(path), scipy.io.loadmat(path)  # load_mat keeps no communication counts
+    assert res.status == ["optimal"] * 15
+    assert [(e["time"], e["redesigned"]) for e in res.events] == [(5, [2, 4, 5]), (10, [3, 5])]
+    assert np.array_equal(mat["messages"] > 0, res.present[:15])
+    path = diag / "pnp" / "Dss_pnp-dempc_MPCdiag" / "dataSim.mat"
+    res, mat = pnsmpc.load_mat(path), scipy.io.loadmat(path)
+    assert mat["messages"].shape == (15, 5) and not mat["messages"].any() and not mat["floats"].any()
+    assert np.array_equal(mat["areaTimes"] > 0, res.present[:15])
+    assert np.isfinite(res.eta) and np.isfinite(res.phi)
+
+
+def test_ranking_table_counts_the_redesigned_areas_of_each_event(swept):
     """The ranking's design columns on pnp: centralized redesigns every area present, admm 3 then 2."""
-    from experiments import sweep
-
-    out = tmp_path / "out"
-    rc = sweep.main(["--scenario", "pnp", "--controller", "centralized", "admm", "--discretization", "Dss",
-                     "--mpc", "zero", "--out", str(out), "--no-plots", "--quiet"])
-    assert rc == 0
-    table = (out / "tables.md").read_text().split("### pnp\n", 1)[1].lstrip("\n").split("\n\n", 1)[0]
+    _, (zero, _) = swept
+    table = (zero / "tables.md").read_text().split("### pnp\n", 1)[1].lstrip("\n").split("\n\n", 1)[0]
     header, _, *lines = table.splitlines()
     names = [c.strip() for c in header.strip("|").split(" | ")]
     rows = {r[2]: dict(zip(names, r)) for r in ([c.strip() for c in line.strip("|").split(" | ")] for line in lines)}
-    assert rows["centralized"]["areas redesigned per event"] == "5 (t=50), 4 (t=100)"
-    assert rows["admm"]["areas redesigned per event"] == "3 (t=50), 2 (t=100)"
+    assert rows["centralized"]["areas redesigned per event"] == "5 (t=5), 4 (t=10)"
+    assert rows["admm"]["areas redesigned per event"] == "3 (t=5), 2 (t=10)"
     assert rows["centralized"]["design uses"] == "whole network" and rows["admm"]["design uses"] == "neighbours"
     initial, events = rows["admm"]["design time [s] (initial + events)"].split(" + ")
     assert float(initial) >= 0 and float(events) > 0

@@ -8,10 +8,12 @@ import pytest
 import pnsmpc
 from pnsmpc import factory
 from pnsmpc.control.protocol import STATUSES
-from pnsmpc.distributed.partition import decentralized_area_model
-from pnsmpc.errors import ControllerConfigError
+from pnsmpc.distributed.common import dss_blocks
+from pnsmpc.distributed.decentralized import decentralized_area_model
+from pnsmpc.errors import ControllerConfigError, ModelError
 from pnsmpc.factory import make_controller
 from pnsmpc.model.continuous import continuous_model
+from pnsmpc.model.discretize import DiscreteModel
 
 
 @pytest.mark.parametrize("kind", ["decentralized", "jacobi"])
@@ -62,20 +64,27 @@ def test_registry_refuses_bad_requests():
     assert factory.supported_mpc("admm") == ("zero", "diag")
 
 
-@pytest.mark.parametrize("scenario", ["scenario1", "scenario2", "scenario3"])
-def test_partition_from_blocks_equals_dense_slices(scenario):
-    """The blocks read from the model's PartitionedModel equal those sliced from dense A, B, L."""
-    from pnsmpc.distributed.partition import partition_dss
-    from pnsmpc.model.discretize import DiscreteModel
-
-    net = pnsmpc.load_scenario(scenario)
+def test_blocks_of_a_dense_model_equal_the_partition_and_bad_models_are_refused():
+    """dss_blocks reads the model's partition, or cuts the same blocks from dense matrices; a
+    model that couples non-neighbours, or is not Dss, is refused before any work."""
+    net = pnsmpc.load_scenario("scenario2")
     model = pnsmpc.discretize(continuous_model(net), "Dss", net.Ts)
     dense = DiscreteModel(model.A, model.B, model.L, net.Ts, "Dss")
     assert model.partition is not None and dense.partition is None
-    for a, b in zip(partition_dss(model, net), partition_dss(dense, net)):
-        assert a.neighbours == b.neighbours
-        for name in ("A", "b", "l", "a"):
-            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    for a, b in zip(dss_blocks(model, net).blocks, dss_blocks(dense, net).blocks):
+        assert a.area_id == b.area_id and a.neighbours == b.neighbours
+        for x, y in ((a.A_ii, b.A_ii), (a.B_i, b.B_i), (a.L_i, b.L_i), (a.theta_coupling(), b.theta_coupling())):
+            np.testing.assert_array_equal(x, y)
+    A = model.A.copy()
+    A[0, 4 * 2] = 1e-3  # area 1 coupled to area 3, which it has no tie with
+    with pytest.raises(ModelError, match="outside the area blocks"):
+        dss_blocks(DiscreteModel(A, model.B, model.L, net.Ts, "Dss"), net)
+    A = model.A.copy()
+    A[1, 4 * 1 + 1] = 1e-3  # area 1's rows read area 2's speed, not only its angle
+    with pytest.raises(ModelError, match="other than its angle"):
+        dss_blocks(DiscreteModel(A, model.B, model.L, net.Ts, "Dss"), net)
+    with pytest.raises(ModelError, match="expected 'Dss'"):
+        dss_blocks(pnsmpc.discretize(continuous_model(net), "D", net.Ts), net)
 
 
 @pytest.mark.parametrize("kind,mpc", [("decentralized", "zero"), ("jacobi", "zero"), ("pnp-dempc", "diag")])

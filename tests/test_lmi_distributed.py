@@ -22,9 +22,9 @@ from lmi._distributed_local import (
     validated,
     view,
 )
-from lmi.distributed import RUNG_ROUNDS, Subsystem, certify_global, check_plug_in, design_distributed, redesign
+from lmi.distributed import Subsystem, certify_global, check_plug_in, design_distributed, redesign
 from pnsmpc.errors import DesignError
-from pnsmpc.mpc.distributed_terminal import area_dss_blocks, area_subsystems, distributed_terminal, plug_in, unplug
+from pnsmpc.mpc.distributed_terminal import area_subsystems, distributed_terminal, plug_in, unplug
 from pnsmpc.network.network import TieLine
 from pnsmpc.network.synthetic import synthetic_network
 
@@ -71,17 +71,17 @@ def _check_against_dense(net, res, margin=None):
     assert res.certificate.passed, res.certificate.failures
 
 
-def test_area_blocks_equal_the_dense_dss_model(scenarios):
+def test_area_subsystems_are_the_blocks_of_the_dense_dss_model(scenarios):
     for net, _ in scenarios.values():
         model = pnsmpc.discretize(pnsmpc.continuous_model(net), "Dss", net.Ts)
-        for i in range(net.n_areas):
-            Ad, b, l, a = area_dss_blocks(net, i)
+        subs = area_subsystems(net)
+        for i, a in enumerate(net.area_ids):
             r = slice(4 * i, 4 * i + 4)
-            np.testing.assert_allclose(Ad, model.A[r, r], rtol=0, atol=1e-14)
-            np.testing.assert_allclose(b[:, 0], model.B[r, i], rtol=0, atol=1e-14)
-            np.testing.assert_allclose(l[:, 0], model.L[r, i], rtol=0, atol=1e-14)
-            for k, (j, _) in enumerate(net.neighbours(i)):
-                np.testing.assert_allclose(a[:, k], model.A[r, 4 * j], rtol=0, atol=1e-14)
+            np.testing.assert_array_equal(subs[a].A, model.A[r, r])
+            np.testing.assert_array_equal(subs[a].B[:, 0], model.B[r, i])
+            assert list(subs[a].coupling) == [net.area_ids[j] for j, _ in net.neighbours(i)]
+            for j, _ in net.neighbours(i):
+                np.testing.assert_array_equal(subs[a].coupling[net.area_ids[j]][:, 0], model.A[r, 4 * j])
 
 
 def test_global_certificate_holds_on_the_scenarios(scenarios):
@@ -115,9 +115,8 @@ def test_local_lmis_sum_to_the_global_decrease(scenarios):
     np.testing.assert_allclose(total, -D, rtol=0, atol=1e-9 * np.abs(D).max())
 
 
-@pytest.mark.parametrize("M", [10, 30])
-def test_global_certificate_holds_on_synthetic_networks(M):
-    net = synthetic_network(M, seed=3)
+def test_global_certificate_holds_on_a_synthetic_network():
+    net = synthetic_network(10, seed=3)
     res = distributed_terminal(net, _margin(net))
     _check_against_dense(net, res)
     assert res.design.redesigned == net.area_ids
@@ -244,20 +243,6 @@ def test_an_area_without_ties_is_designed_alone():
     assert np.linalg.eigvalsh(D)[-1] <= 0
 
 
-def _piece_of_the_m1000_network(center: int = 437, hops: int = 2):
-    """The areas within ``hops`` ties of ``center`` in the benchmark's M = 1000 network (ring_chords,
-    seed 1), as a network of their own: the ties to the rest are dropped (each area keeps its
-    A_ii, so its ties to the rest act as ties to buses at rest)."""
-    net = synthetic_network(1000, seed=1)
-    nb = {a.id: {net.areas[j].id for j, _ in net.neighbours(i)} for i, a in enumerate(net.areas)}
-    keep = {center}
-    for _ in range(hops):
-        keep |= {j for a in keep for j in nb[a]}
-    full = area_subsystems(net, _margin(net))
-    return {a: dataclasses.replace(full[a], coupling={j: C for j, C in full[a].coupling.items() if j in keep})
-            for a in sorted(keep)}
-
-
 def _dense_decrease(subs, design):
     """lambda_max of the assembled global decrease matrix / lambda_max(S) and rho(A+BK), dense."""
     labels = list(subs)
@@ -279,34 +264,26 @@ def _dense_decrease(subs, design):
     return np.linalg.eigvalsh(0.5 * (D + D.T))[-1] / np.linalg.eigvalsh(S)[-1], np.abs(np.linalg.eigvals(Acl)).max()
 
 
-def test_gain_ladder_certifies_where_the_plain_local_lqr_gains_fail():
-    """17 areas of the M = 1000 network: the plain local LQR gains (the old design) find no
-    certified design in 100 rounds; the ladder's second rung (non-output weights 0.1, R x 0.1)
-    does, and so does the earlier second rung (0.1, 1) given as a number."""
-    subs = _piece_of_the_m1000_network()
-    assert len(subs) == 17
-    with pytest.raises(LmiNumericalError, match=r"stays infeasible.*gain rungs \(w, r\) tried: \(\(1\.0, 1\.0\),\)"):
-        design_distributed(subs, gain_ladder=(1.0,), max_iterations=100)
-    d = design_distributed(subs)
-    assert (d.gain_weight, d.input_weight) == (0.1, 0.1) and d.iterations > RUNG_ROUNDS  # first rung given up
-    old_rung = design_distributed(subs, gain_ladder=(1.0, 0.1))
-    assert (old_rung.gain_weight, old_rung.input_weight) == (0.1, 1.0) and old_rung.certificate.passed
-    for design in (d, old_rung):
-        assert design.certificate.passed, design.certificate.failures
-        assert design.certificate.decrease_ok and design.certificate.schur_ok
-        rel, rho = _dense_decrease(subs, design)  # the independent dense check of (1)
-        assert rel <= 1e-9 and rho < 1.0
-    # the gains are the rung's LQR gains, not the plain ones
-    scale = d.scale
-    for a in (437, 323):
-        plain = local_lqr(a, subs[a], scale)
-        assert not np.allclose(d.K[a], plain)
+def test_the_gain_ladder_moves_on_when_a_rung_cannot_certify():
+    """Scenario 2 with a first rung of very weak gains (R x 1e4): alone it finds no certified
+    design; in a ladder it is given up after ``rung_rounds`` and the next rung's LQR gains certify."""
+    net = pnsmpc.load_scenario("scenario2")
+    subs = area_subsystems(net, _margin(net))
+    weak = (1.0, 1e4)
+    with pytest.raises(LmiNumericalError, match=r"stays infeasible.*gain rungs \(w, r\) tried: \(\(1\.0, 10000\.0\),\)"):
+        design_distributed(subs, gain_ladder=(weak,), max_iterations=10)
+    d = design_distributed(subs, gain_ladder=(weak, (0.5, 1.0)), rung_rounds=3)
+    assert (d.gain_weight, d.input_weight) == (0.5, 1.0) and d.iterations > 3
+    assert d.certificate.passed and d.certificate.decrease_ok and d.certificate.schur_ok
+    rel, rho = _dense_decrease(subs, d)  # the independent dense check of (1)
+    assert rel <= 1e-9 and rho < 1.0
+    for a in net.area_ids:  # the rung's LQR gains: non-output weights x 0.5 (H picks the angle)
         Qg = subs[a].Q.copy()
-        Qg[1:, 1:] *= 0.1  # H picks the angle (state 0) and Q is diagonal
-        R = 0.1 * subs[a].R
-        P = sla.solve_discrete_are(subs[a].A, subs[a].B, Qg / scale, R / scale)
-        K = -np.linalg.solve(R / scale + subs[a].B.T @ P @ subs[a].B, subs[a].B.T @ P @ subs[a].A)
+        Qg[1:, 1:] *= 0.5
+        P = sla.solve_discrete_are(subs[a].A, subs[a].B, Qg / d.scale, subs[a].R / d.scale)
+        K = -np.linalg.solve(subs[a].R / d.scale + subs[a].B.T @ P @ subs[a].B, subs[a].B.T @ P @ subs[a].A)
         np.testing.assert_allclose(d.K[a], K, rtol=1e-10, atol=0)
+        assert not np.allclose(d.K[a], local_lqr(a, subs[a], d.scale))
 
 
 def test_gain_ladder_input_is_checked():

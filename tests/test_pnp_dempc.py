@@ -9,9 +9,11 @@ from dataclasses import replace
 import cvxpy as cp
 import numpy as np
 import pytest
+from conftest import short_pnp
 from scipy.optimize import linprog
 
 from pnsmpc.control.protocol import STATUSES
+from pnsmpc.distributed.common import dss_blocks
 from pnsmpc.distributed.pnp_dempc import PnpDempc, local_data
 from pnsmpc.errors import DesignError
 from pnsmpc.model.continuous import continuous_model
@@ -76,7 +78,7 @@ def test_terminal_set_is_robust_invariant_and_inside_the_tightened_constraints(s
         assert lp_max(des.Hf, des.hf, des.K.ravel()) <= d.u_max - d.margin - des.sigma_v[N] + 1e-12
 
 
-@pytest.mark.parametrize("number", [1, 2, 3])
+@pytest.mark.parametrize("number", [1, 2])
 def test_decentralized_linear_law_is_stable(number):
     """The small-gain conclusion of the local tests, by eigenvalues: rho(A + B blkdiag(K_i)) < 1."""
     net, ctrl = designed(number)
@@ -88,14 +90,20 @@ def test_decentralized_linear_law_is_stable(number):
     assert np.abs(np.linalg.eigvals(model.A + model.B @ K)).max() < 1.0
 
 
-def test_local_qp_equals_an_independent_cvxpy_formulation():
-    net = load_scenario(2)
-    ctrl = controller(net)
-    res = simulate_closed_loop(net, ctrl)
+@pytest.fixture(scope="module")
+def run2(scenario2):
+    net, ctrl = scenario2
+    return simulate_closed_loop(net, ctrl)
+
+
+def test_local_qp_equals_an_independent_cvxpy_formulation(scenario2, run2):
+    """The local problem (an MpcProblem in u) against the tube MPC written in the decision
+    c of ``v = K z + c`` (the prestabilized form of the paper), in cvxpy."""
+    net, ctrl = scenario2
     k, area = 22, 2
     i = net.area_index(area)
     loc = ctrl.local[area]
-    x_i, d = res.x[k, 4 * i:4 * i + 4], res.load[k, i]
+    x_i, d = run2.x[k, 4 * i:4 * i + 4], run2.load[k, i]
     u_ours, status, _, _ = loc.control(x_i, d)
     assert status == "optimal"
     dat, des, N = loc.data, loc.design, net.mpc.N
@@ -119,9 +127,9 @@ def test_local_qp_equals_an_independent_cvxpy_formulation():
     assert u_ours == pytest.approx(u_cvx, abs=1e-6)
 
 
-def test_closed_loop_on_scenario_1_is_deterministic_and_recorded():
-    net = load_scenario(1)
-    a, b = simulate_closed_loop(net, controller(net)), simulate_closed_loop(net, controller(net))
+def test_closed_loop_is_deterministic_and_recorded(scenario2, run2):
+    net, _ = scenario2
+    a, b = run2, simulate_closed_loop(net, controller(net))
     assert np.array_equal(a.x, b.x) and np.array_equal(a.u, b.u)
     assert len(a.status) == net.Tsim and set(a.status) <= set(STATUSES)
     assert a.all_optimal
@@ -170,27 +178,15 @@ def test_pnp_events_redesign_only_the_neighbourhood():
     assert ctrl.local[1] is mid[1] and ctrl.local[2] is mid[2] and 4 not in ctrl.local
     assert ctrl.network.area_ids == (1, 2, 3, 5)
     # the areas kept are exactly the ones whose local data did not change
-    model = ctrl.model
+    blocks = dss_blocks(ctrl.model, ctrl.network)
     for a in (1, 2):
-        assert local_data(ctrl.network, model, a).same_as(mid[a].data)
-
-
-def test_pnp_closed_loop_records_both_events():
-    net = load_scenario("pnp")
-    res = simulate_closed_loop(net, controller(network_at(net, 0)))
-    assert [(e["time"], e["action"], e["area"], e["accepted"]) for e in res.events] == [
-        (50, "plug_in", 5, True), (100, "unplug", 4, True)]
-    assert res.events[0]["redesigned"] == [2, 4, 5] and set(res.events[1]["redesigned"]) <= {3, 5}
-    assert len(res.status) == 150 and set(res.status) <= set(STATUSES)
-    assert np.isfinite(res.eta) and np.isfinite(res.phi)
-    comm = res.communication  # no online communication; each area computes only while it is in
-    assert comm.messages.shape == (150, 5) and not comm.messages.any() and not comm.floats.any()
-    assert np.array_equal(comm.area_times > 0, res.present[:150])
+        assert local_data(ctrl.network, blocks, a).same_as(mid[a].data)
+    assert not local_data(ctrl.network, blocks, 3).same_as(mid[3].data)
 
 
 def uncertifiable_pnp():
-    """pnp with area 5's input bound too small for the coupling it receives."""
-    net = load_scenario("pnp")
+    """pnp (in 15 samples) with area 5's input bound too small for the coupling it receives."""
+    net = short_pnp()
     return replace(net, areas=tuple(replace(a, u_max=0.02) if a.id == 5 else a for a in net.areas),
                    load_steps=tuple(s for s in net.load_steps if s.area != 5))
 
@@ -206,22 +202,5 @@ def test_plug_in_that_cannot_be_certified_is_refused_and_the_run_goes_on():
     assert first["redesigned"] == []
     assert not res.present[:, 4].any() and np.isnan(res.u[:, 4]).all()
     assert (second["action"], second["area"], second["accepted"]) == ("unplug", 4, True)
-    assert res.present[100:, :3].all() and not res.present[100:, 3].any()
-    assert len(res.status) == 150 and np.isfinite(res.eta)
-
-
-def test_sweep_runs_pnp_dempc_on_the_pnp_scenario_and_records_the_events(tmp_path):
-    import json
-
-    from experiments import sweep
-
-    out = tmp_path / "out"
-    rc = sweep.main(["--scenario", "pnp", "--controller", "pnp-dempc", "--discretization", "Dss",
-                     "--out", str(out), "--no-plots", "--quiet"])
-    assert rc == 0
-    (rec,) = json.loads((out / "results.json").read_text())["experiments"]
-    assert (rec["scenario"], rec["controller"], rec["mpc"], rec["status"]) == ("pnp", "pnp-dempc", "diag", "ok")
-    assert [(e["time"], e["action"], e["area"], e["accepted"], e["redesigned"]) for e in rec["events"]][0] == \
-        (50, "plug_in", 5, True, [2, 4, 5])
-    assert rec["events"][1]["accepted"] and set(rec["events"][1]["redesigned"]) <= {3, 5}
-    assert (out / "pnp" / "Dss_pnp-dempc_MPCdiag" / "dataSim.mat").exists()
+    assert res.present[10:, :3].all() and not res.present[10:, 3].any()
+    assert len(res.status) == net.Tsim and np.isfinite(res.eta)

@@ -81,7 +81,7 @@ def decentralized_area_model(cont: ContinuousModel, network: Network, i: int,
 
 
 class DecentralizedArea:
-    """Area i's local MPC on its own model with the tie-line flow held (``theta = (x_i, dP_L_i, f_i 1_N)``)."""
+    """Area i's local MPC on its own model with the tie-line flow held; parameter ``p = (x_i, dP_L_i, f_i 1_N)``."""
 
     def __init__(self, network: Network, cont: ContinuousModel, i: int, tol: float, S: np.ndarray | None,
                  level: float) -> None:
@@ -91,7 +91,7 @@ class DecentralizedArea:
         self.u_max = float(network.u_max[i])
         self.solver = CondensedSolver(build_condensed(local_problem(network, i, A, b, l, g[:, None], S, level)),
                                       tol=tol)
-        self.theta = np.zeros(STATES_PER_AREA + 1 + network.mpc.N)
+        self.p = np.zeros(STATES_PER_AREA + 1 + network.mpc.N)
 
     def measured_flow(self, xs: np.ndarray) -> float:
         """``f_i = sum_j P_ij (theta_i - theta_j)`` (a local measurement)."""
@@ -99,8 +99,8 @@ class DecentralizedArea:
 
     def control(self, x_i: np.ndarray, load_i: float, flow: float) -> tuple[bool, float]:
         n = STATES_PER_AREA
-        self.theta[:n], self.theta[n], self.theta[n + 1:] = x_i, load_i, flow
-        sol = self.solver.solve(self.theta)
+        self.p[:n], self.p[n], self.p[n + 1:] = x_i, load_i, flow
+        sol = self.solver.solve(self.p)
         return sol.found, (float(sol.z[0]) if sol.found else clipped_equilibrium(load_i, self.u_max))
 
 

@@ -64,7 +64,7 @@ class JacobiOptions:
 class JacobiArea:
     """Area i: its local QP given its neighbours' angle plans, and its own last plan.
 
-    ``theta = (x_i(0), dP_L_i, w(0..N-1))``, ``w(k)[r]`` the angle theta(k) of neighbour r.
+    Parameter ``p = (x_i(0), dP_L_i, w(0..N-1))``, ``w(k)[r]`` the angle theta(k) of neighbour r.
     """
 
     def __init__(self, index: int, blocks: AreaBlocks, network: Network, tol: float, S: np.ndarray | None,
@@ -78,14 +78,14 @@ class JacobiArea:
         self.u_max = float(network.u_max[index])
         maps = [condensed.predicted(k, [THETA]) for k in range(1, self.N)]
         self._th_z, self._th_p = np.vstack([g for g, _ in maps]), np.vstack([h for _, h in maps])
-        self.theta = np.zeros(problem.n_theta)
+        self.p = np.zeros(problem.n_theta)
         self.reset()
 
     def reset(self) -> None:
         self.plan = None  # own angles theta_i(1..N-1) of the last solve
 
     def first_message(self, x_i: np.ndarray, load_i: float) -> np.ndarray:
-        self.theta[:STATES_PER_AREA], self.theta[STATES_PER_AREA] = x_i, load_i
+        self.p[:STATES_PER_AREA], self.p[STATES_PER_AREA] = x_i, load_i
         tail = np.full(self.N - 1, x_i[THETA]) if self.plan is None else shift(self.plan)
         self.ok = True
         return np.concatenate(([x_i[THETA]], tail))
@@ -93,15 +93,15 @@ class JacobiArea:
     def solve(self, plans: list[np.ndarray]) -> np.ndarray:
         """Best response to the neighbours' plans; return the new plan theta_i(0..N-1)."""
         if self.d:
-            self.theta[STATES_PER_AREA + 1:] = np.array(plans).T.ravel()
-        sol = self.solver.solve(self.theta)
+            self.p[STATES_PER_AREA + 1:] = np.array(plans).T.ravel()
+        sol = self.solver.solve(self.p)
         if sol.found:
             self.u0 = float(sol.z[0])
-            self.plan = self._th_z @ sol.z + self._th_p @ self.theta
+            self.plan = self._th_z @ sol.z + self._th_p @ self.p
         else:
             self.ok = False
-            self.u0 = clipped_equilibrium(self.theta[STATES_PER_AREA], self.u_max)
-        theta0 = self.theta[THETA]
+            self.u0 = clipped_equilibrium(self.p[STATES_PER_AREA], self.u_max)
+        theta0 = self.p[THETA]
         return np.concatenate(([theta0], self.plan if self.plan is not None else np.full(self.N - 1, theta0)))
 
 
