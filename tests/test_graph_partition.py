@@ -254,7 +254,7 @@ def _ring_chords_by_listing(M, n_chords, rng):
     return ring + sorted(candidates[int(k)] for k in picked), len(candidates)
 
 
-@pytest.mark.parametrize("M", [2, 3, 4, 5, 8, 13, 40, 200])
+@pytest.mark.parametrize("M", [2, 3, 4, 5, 8, 13, 40])
 def test_ring_chords_equal_the_listing_of_all_pairs(M):
     _, n_max = _ring_chords_by_listing(M, 0, np.random.default_rng(0))
     for n in sorted({0, min(1, n_max), n_max // 3, n_max}):

@@ -107,10 +107,10 @@ def local_data(network: Network, blocks: PartitionedModel, area_id: int) -> Loca
     """Area ``area_id``'s Dss blocks (``blocks``: :func:`pnsmpc.distributed.common.dss_blocks`
     of the network's model) and its neighbours' coupling columns scaled by their ``theta_max``."""
     i = network.area_index(area_id)
-    blocks = blocks.blocks[i]
-    G = blocks.theta_coupling() * network.theta_max[list(blocks.neighbours)]
+    b = blocks.blocks[i]
+    G = b.theta_coupling() * network.theta_max[list(b.neighbours)]
     margin = float(np.abs(network.load_profile()[:, i]).max(initial=0.0))
-    return LocalData(A=blocks.A_ii.copy(), b=blocks.B_i[:, 0].copy(), l=blocks.L_i[:, 0].copy(), G=G,
+    return LocalData(A=b.A_ii.copy(), b=b.B_i[:, 0].copy(), l=b.L_i[:, 0].copy(), G=G,
                      theta_max=float(network.theta_max[i]), u_max=float(network.u_max[i]), margin=margin)
 
 

@@ -6,28 +6,19 @@ Subsystem (deviation coordinates ``z = x - x^O``, ``v = u - u^O``)::
 
 (``a_j``: coupling column of neighbour j, ``s_max_j``: the bound its own constraints keep on
 the coupled state, here ``theta_max_j``). Constraints: ``|c_x' z| <= x_max`` (``c_x`` picks
-``dtheta``) and ``|v| <= v_max``.
+``dtheta``) and ``|v| <= v_max``. With a local gain ``K`` (``F = A + b K``):
 
-With a local gain ``K`` (``F = A + b K``) and the predictions ``z(k+1) = F z(k) + b c(k)``,
-``v(k) = K z(k) + c(k)`` from the measured state (constraint tightening of Chisci, Rossiter &
-Zappa, Automatica 2001), the constraints at prediction step k are tightened by the support
-of ``W_k = W + F W + ... + F^(k-1) W``::
+* :func:`tightening`: the exact tightening of the constraints along the horizon, the support
+  of ``W + F W + ... + F^(k-1) W``: ``sigma_c(k) = sum_{l<k} ||c' F^l G||_1`` (``G``: columns
+  ``a_j s_max_j``), and a rigorous bound of ``sigma_c(inf)``;
+* :func:`local_check`: the local (plug-in) test for a given ``K`` (``F`` Schur,
+  ``sigma_x(inf) <= rho x_max``, ``sigma_v(inf) <= rho v_max``, a finitely determined robust
+  terminal set ``X_f = {z : |c' F^m z| <= bound_c - sigma_c(N + m), m = 0..m*}``) and the
+  ingredients when it passes (:class:`LocalDesign`, terminal cost from the Lyapunov equation);
+* :func:`design_local`: the gain search (LQR gains with the ``dtheta`` weight scaled).
 
-    sigma_x(k) = sum_{l<k} sum_j s_max_j |c_x' F^l a_j|,   sigma_v(k) = sum_{l<k} sum_j s_max_j |K F^l a_j|
-
-(exact: the support of a zonotope). The terminal set ``X_f = { z : |c' F^m z| <= bound_c -
-sigma_c(N + m), c in {c_x, K}, m = 0..m* }`` is robust positively invariant for ``F`` under
-``F^N W`` and inside the constraints tightened at N; ``m*`` is the first m at which the next
-rows are redundant (4 small LPs each). With these, the local MPC stays feasible at every
-step once feasible, for every disturbance in W (proof: the shifted plan plus the gain).
-
-The local test (:func:`design_local`, the plug-in test of Riverso, Farina & Ferrari-Trecate,
-IEEE TAC 2013, in this box/zonotope form): ``sigma_x(inf) <= rho x_max`` and
-``sigma_v(inf) <= rho v_max`` with ``rho < 1`` (nonempty tightened sets with room), F Schur
-and a finitely determined X_f. ``sigma_x(inf) / x_max`` is the l-inf gain from the
-neighbours' scaled states to the own scaled state under ``v = K z``; when it is < 1 in every
-subsystem, the decentralized linear loop is stable (small gain). ``sigma(inf)`` includes a
-rigorous bound of the tail beyond the computed terms.
+Why these ingredients keep the local MPC feasible for every disturbance in W and what the
+local test certifies (small gain): ``docs/theory/tube_mpc.md``.
 """
 
 from __future__ import annotations
@@ -45,11 +36,9 @@ from pnsmpc.errors import DesignError
 __all__ = ["LocalDesign", "design_local", "local_check", "tightening"]
 
 TERMS = 200
-"""Terms of sigma(inf) computed exactly; the rest is bounded (module docstring)."""
+"""Terms of sigma(inf) computed exactly; the rest is bounded (:func:`tightening`)."""
 MAX_TERMINAL_ROWS = 120
 """Largest m* tried for the terminal set before the design is refused."""
-
-
 
 
 @dataclass(frozen=True)
