@@ -16,7 +16,7 @@ __all__ = [
     "SOFT_PENALTY", "SOFT_QP_SOLVER", "SOFT_QUADRATIC",
     "SOFT_VERIFIED_MAX_VARIABLES", "SOFT_WARM_SETS", "SOFT_WARM_SIMILARITY", "SPARSE_SOFT_MAX_VARIABLES",
     "SYMMETRY_ATOL", "SYMMETRY_RTOL",
-    "TERMINAL_LEVEL_RTOL", "TIGHT_SLACK_TOL", "VERIFY_TOL",
+    "TERMINAL_LEVEL_RTOL", "TERMINAL_ROW_REDUNDANCY_RTOL", "TIGHT_SLACK_TOL", "VERIFY_TOL",
 ]
 
 # --------------------------------------------------------------------------- verification
@@ -120,3 +120,8 @@ POLISH_ITERATIONS = 20
 #: and multiplier is >= -SIGN_TOL (absolute)
 POLISH_ACCEPT_TOL = 1e-10
 SIGN_TOL = 1e-9
+
+# --------------------------------------------------------------------------- tube MPC terminal set
+#: pnsmpc.mpc.invariant: the rows c'F^m of the next m are redundant for the terminal set when
+#: their maxima over the set so far are <= their bounds * (1 + TERMINAL_ROW_REDUNDANCY_RTOL)
+TERMINAL_ROW_REDUNDANCY_RTOL = 1e-9

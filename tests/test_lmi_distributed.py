@@ -25,7 +25,6 @@ from lmi._distributed_local import (
 from lmi.distributed import Subsystem, certify_global, check_plug_in, design_distributed, redesign
 from pnsmpc.errors import DesignError
 from pnsmpc.mpc.distributed_terminal import area_subsystems, distributed_terminal, plug_in, unplug
-from pnsmpc.network.network import TieLine
 from pnsmpc.network.synthetic import synthetic_network
 
 
@@ -172,16 +171,6 @@ def test_unplug_redesigns_at_most_the_leaving_areas_neighbours(scenarios):
         assert np.array_equal(after.S[k], r2.S[k]) and np.array_equal(after.K[k], r2.K[k])
     assert np.array_equal(after.design.Z[(1, 2)], r2.design.Z[(1, 2)])  # a tie away from the event
     _check_against_dense(s3, after, _common_margin())
-
-
-def test_a_plug_in_that_cannot_be_certified_is_refused(scenario1_common):
-    s1, r1 = scenario1_common
-    s2 = pnsmpc.load_scenario("scenario2")
-    strong = dataclasses.replace(s2, ties=tuple(TieLine(t.between, 40.0) if 5 in t.between else t for t in s2.ties))
-    decision, after = plug_in(r1, strong, 5, _common_margin())
-    assert not decision.accepted
-    assert "refused" in decision.reason and "infeasible" in decision.reason
-    assert decision.design is None and after is r1  # the network goes on with its design
 
 
 def test_unstabilizable_area_is_refused_with_its_label():

@@ -32,6 +32,7 @@ import scipy.linalg as sla
 from scipy.optimize import linprog
 
 from pnsmpc.errors import DesignError
+from pnsmpc.settings import TERMINAL_ROW_REDUNDANCY_RTOL
 
 __all__ = ["LocalDesign", "design_local", "local_check", "tightening"]
 
@@ -138,7 +139,8 @@ def _terminal_set(F: np.ndarray, rows: Sequence[np.ndarray], bounds: Sequence[fl
         new = [(c @ np.linalg.matrix_power(F, m), bound - s[N + m]) for c, bound, s in zip(rows, bounds, sigmas)]
         if any(rhs <= 0 for _, rhs in new):
             raise DesignError(None, f"terminal set: the bound tightened at step {N + m} is not positive")
-        if H and all(_max_over(np.array(H), np.array(h), r) <= rhs * (1 + 1e-9) for r, rhs in new):
+        if H and all(_max_over(np.array(H), np.array(h), r) <= rhs * (1 + TERMINAL_ROW_REDUNDANCY_RTOL)
+                     for r, rhs in new):
             return np.array(H), np.array(h)
         for r, rhs in new:
             H.append(r)

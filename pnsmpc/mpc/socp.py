@@ -211,6 +211,8 @@ class CondensedSolver:
         level = pb.level if level is None else float(level)
         if pb.terminal != "ellipsoid" or self.terminal_value(sol.z, theta) <= level * (1.0 + TERMINAL_LEVEL_RTOL):
             return sol
+        if not level > 0.0:
+            return QpSolution(False, "solver_failed", None, extras={"detail": f"terminal level {level!r} is not > 0"})
         res = self.socp.solve(theta, level)
         if not res.ok:
             status = "infeasible" if "infeas" in res.status.lower() else "solver_failed"
