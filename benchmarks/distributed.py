@@ -22,7 +22,7 @@ orchestration included); ``wall`` its wall-clock time (inflated on a loaded mach
   one`` by one); centralized beside it up to ``--central-max`` areas
   through ``make_controller`` and up to ``--sparse-max`` as ``SparseMpc`` built directly
   (``build_s``: the controller's construction only, without the network checks and the
-  discretization that ``make_controller`` adds: 0.4 s of its 2.95 s for admm at M = 1000).
+  discretization that ``make_controller`` adds).
 
 Exit code 2 with one line on stderr for bad arguments (nothing run).
 """

@@ -23,7 +23,7 @@ def _networks():
 
 
 def _brute_neighbours(net: Network, index: int) -> list[tuple[int, float]]:
-    # the old O(E) scan over the tie list, by ids
+    # brute force: an O(E) scan over the tie list, by ids
     ids = [a.id for a in net.areas]
     out = []
     for t in net.ties:
@@ -246,7 +246,7 @@ def test_m1000_pipeline_is_sparse(tmp_path):
 
 
 def _ring_chords_by_listing(M, n_chords, rng):
-    # the previous generator: list every candidate pair, draw indices into the list
+    # brute force: list every candidate pair, draw indices into the list
     ring = [(0, 1)] if M == 2 else [(min(i, (i + 1) % M), max(i, (i + 1) % M)) for i in range(M)]
     on_ring = set(ring)
     candidates = [(i, j) for i in range(M) for j in range(i + 1, M) if (i, j) not in on_ring]

@@ -158,8 +158,7 @@ class AdmmArea:
                                 S, level)
         self.condensed = cq = build_condensed(problem, decide_w_from=1).with_parameters((1 + d) * n1)
         self._t0 = STATES_PER_AREA + 1 + d  # first target entry in p
-        own = [cq.predicted(k, [THETA]) for k in range(1, N)]  # theta_i(k), k = 1..N-1
-        self._own_y, self._own_p = np.vstack([g for g, _ in own]), np.vstack([h for _, h in own])
+        self._own_y, self._own_p = cq.predicted(range(1, N), [THETA])  # theta_i(k), k = 1..N-1
         copies = np.zeros((d * n1, cq.qp.nz))  # row r n1 + k - 1: the copy w(k)[r]
         for r in range(d):
             copies[r * n1 + np.arange(n1), N + np.arange(n1) * d + r] = 1.0

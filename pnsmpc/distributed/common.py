@@ -108,11 +108,10 @@ def local_problem(network: Network, i: int, A: np.ndarray, B: np.ndarray, L: np.
     The horizon and weights of ``network.mpc``, the area's ``theta_max`` and ``u_max``;
     terminal x(N) = xO when ``S`` is None, else the ellipsoid of ``S`` and ``level``.
     """
-    s = network.mpc
+    s, area = network.mpc, network.areas[i]
     return MpcProblem.for_power_network(A, np.reshape(B, (STATES_PER_AREA, 1)), np.reshape(L, (STATES_PER_AREA, 1)),
-                                        theta_max=network.theta_max[i], u_max=network.u_max[i], N=s.N,
-                                        q_diag=s.Q, r=s.R, terminal="zero" if S is None else "ellipsoid",
-                                        S=S, level=level, W=W)
+                                        theta_max=area.theta_max, u_max=area.u_max, N=s.N, q_diag=s.Q, r=s.R,
+                                        terminal="zero" if S is None else "ellipsoid", S=S, level=level, W=W)
 
 
 def check_measurement(x: np.ndarray, load: np.ndarray, M: int) -> tuple[np.ndarray, np.ndarray]:

@@ -88,7 +88,7 @@ class DecentralizedArea:
         self.index = i
         A, b, l, g = decentralized_area_model(cont, network, i, network.Ts)
         self.ties = network.neighbours(i)
-        self.u_max = float(network.u_max[i])
+        self.u_max = float(network.areas[i].u_max)
         self.solver = CondensedSolver(build_condensed(local_problem(network, i, A, b, l, g[:, None], S, level)),
                                       tol=tol)
         self.p = np.zeros(STATES_PER_AREA + 1 + network.mpc.N)

@@ -75,9 +75,8 @@ class JacobiArea:
                                 S, level)
         condensed = build_condensed(problem)
         self.solver = CondensedSolver(condensed, tol=tol)
-        self.u_max = float(network.u_max[index])
-        maps = [condensed.predicted(k, [THETA]) for k in range(1, self.N)]
-        self._th_z, self._th_p = np.vstack([g for g, _ in maps]), np.vstack([h for _, h in maps])
+        self.u_max = float(network.areas[index].u_max)
+        self._th_z, self._th_p = condensed.predicted(range(1, self.N), [THETA])
         self.p = np.zeros(problem.n_theta)
         self.reset()
 

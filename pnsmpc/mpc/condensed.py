@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 import scipy.sparse as sp
@@ -71,8 +72,9 @@ class CondensedQp:
         decisions and parameters: ``(Gy, Gp)``."""
         return _split(Gz, Gth, self.decided, self.qp.nth)
 
-    def predicted(self, k: int, rows=None) -> tuple[np.ndarray, np.ndarray]:
-        """x(k)[rows] = Gy y + Gp p (:func:`predicted_states` in the QP's coordinates)."""
+    def predicted(self, k, rows=None) -> tuple[np.ndarray, np.ndarray]:
+        """x(k)[rows] = Gy y + Gp p for a step k or several, stacked k-major
+        (:func:`predicted_states` in the QP's coordinates)."""
         return self.in_qp(*predicted_states(self.problem, k, rows))
 
     def with_parameters(self, count: int) -> CondensedQp:
@@ -135,14 +137,10 @@ def _cross(P: np.ndarray, Pw: np.ndarray, Q: np.ndarray, S: np.ndarray) -> np.nd
     Pall = P.transpose(1, 0, 2).reshape(n, N * m)
     Wall = Pw.transpose(1, 0, 2).reshape(n, N * q)
     G = (Pall.T @ _times(Q, Wall)).reshape(N, m, N, q).transpose(0, 2, 1, 3)  # G[s, t] = P_s'Q Pw_t
-    for d in range(N):  # block (i, j) with i - j = d >= 0: sum_{s=0}^{N-2-i} G[s, s+d]
-        csum = np.cumsum(G[np.arange(N - d), np.arange(d, N)], axis=0)
-        for i in range(d, N - 1):
-            out[i, i - d] = csum[N - 2 - i]
-    for e in range(1, N):  # block (i, j) with j - i = e > 0: sum_{t=0}^{N-2-j} G[t+e, t]
-        csum = np.cumsum(G[np.arange(e, N), np.arange(N - e)], axis=0)
-        for j in range(e, N - 1):
-            out[j - e, j] = csum[N - 2 - j]
+    s, t, valid, (il, jl), (iu, ju) = _diagonals(N)
+    # block (i, j), i >= j: sum_{s=0}^{N-2-i} G[s, s+i-j]; j > i: sum_{t=0}^{N-2-j} G[t+j-i, t]
+    out[il, jl] = _diagonal_sums(G, s, t, valid)[N - 2 - il, il - jl]
+    out[iu, ju] = _diagonal_sums(G, t, s, valid)[N - 2 - ju, ju - iu]
     if np.any(S):
         T = P[::-1].transpose(1, 0, 2).reshape(n, N * m)  # [P_{N-1}, ..., P_0]
         Tw = Pw[::-1].transpose(1, 0, 2).reshape(n, N * q)
@@ -150,9 +148,29 @@ def _cross(P: np.ndarray, Pw: np.ndarray, Q: np.ndarray, S: np.ndarray) -> np.nd
     return out.transpose(0, 2, 1, 3).reshape(N * m, N * q)
 
 
-def _free_response(pb: MpcProblem, A) -> np.ndarray:
-    """Phi[k] = d x(k) / d (x0, load) for k = 0..N, shape (N+1, n, n+p)."""
-    n, p, N = pb.n, pb.p, pb.N
+@lru_cache(maxsize=8)
+def _diagonals(N: int):
+    """Index arrays of :func:`_cross` for horizon N: the pairs (s, s + d) with s + d < N (as
+    rows and columns, and as a mask of the (s, d) grid), and the block indices (i, j) with
+    i >= j and with j > i (i, j < N - 1)."""
+    s, d = np.meshgrid(np.arange(N), np.arange(N), indexing="ij")
+    valid = s + d < N
+    j, i = np.tril_indices(N - 1, -1)
+    return s[valid], (s + d)[valid], valid, np.tril_indices(N - 1), (i, j)
+
+
+def _diagonal_sums(G: np.ndarray, rows: np.ndarray, cols: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """C[s, d] = sum_{t <= s} G[rows, cols] along each diagonal d (``valid``: the entries of the
+    (s, d) grid that exist), one running sum over s for every d at once."""
+    C = np.zeros(valid.shape + G.shape[2:])
+    C[valid] = G[rows, cols]
+    return np.cumsum(C, axis=0, out=C)
+
+
+def _free_response(pb: MpcProblem, A, steps: int | None = None) -> np.ndarray:
+    """Phi[k] = d x(k) / d (x0, load) for k = 0..steps (default N), shape (steps+1, n, n+p)."""
+    n, p = pb.n, pb.p
+    N = pb.N if steps is None else steps
     Phi = np.empty((N + 1, n, n + p))
     Phi[0] = np.hstack((np.eye(n), np.zeros((n, p))))
     for k in range(N):
@@ -192,26 +210,35 @@ def _gradient_x0_load(pb: MpcProblem, A, Phi: np.ndarray) -> np.ndarray:
     return F.transpose(1, 0, 2).reshape(N * m, n + p)
 
 
+def _trajectory(pb: MpcProblem, P: np.ndarray, Pw: np.ndarray, Phi: np.ndarray, idx: np.ndarray,
+                steps) -> tuple[np.ndarray, np.ndarray]:
+    """x(k)[idx] = Gz z + Gth theta for k in ``steps``, stacked k-major: (Gz, Gth)."""
+    n, m, p, q, N = pb.n, pb.m, pb.p, pb.q, pb.N
+    steps = list(steps)
+    ni, nth = idx.size, pb.n_theta
+    rows = np.zeros((len(steps), ni, N * m))
+    rows_th = np.zeros((len(steps), ni, nth))
+    for r, k in enumerate(steps):
+        if k:
+            rows[r, :, :k * m] = P[k - 1::-1, idx].transpose(1, 0, 2).reshape(ni, k * m)
+        rows_th[r, :, :n + p] = Phi[k][idx]
+        if q and k:
+            rows_th[r, :, n + p:n + p + k * q] = Pw[k - 1::-1, idx].transpose(1, 0, 2).reshape(ni, k * q)
+    return rows.reshape(-1, N * m), rows_th.reshape(-1, nth)
+
+
 def _state_rows(pb: MpcProblem, P: np.ndarray, Pw: np.ndarray, Phi: np.ndarray):
     """Rows of the finite state bounds at k = 1..N-1: (A, lba, uba, Ath), k-major."""
-    n, m, q, N = pb.n, pb.m, pb.q, pb.N
+    N = pb.N
     idx = np.flatnonzero(np.isfinite(pb.x_lower) | np.isfinite(pb.x_upper))
-    ni, nth = idx.size, pb.n_theta
-    rows = np.zeros((N - 1, ni, N * m))
-    rows_th = np.zeros((N - 1, ni, nth))
-    for k in range(1, N):
-        rows[k - 1, :, :k * m] = P[k - 1::-1, idx].transpose(1, 0, 2).reshape(ni, k * m)
-        rows_th[k - 1, :, :n + pb.p] = Phi[k][idx]
-        if q:
-            rows_th[k - 1, :, n + pb.p:n + pb.p + k * q] = \
-                Pw[k - 1::-1, idx].transpose(1, 0, 2).reshape(ni, k * q)
+    rows, rows_th = _trajectory(pb, P, Pw, Phi, idx, range(1, N))
     lo = np.tile(pb.x_lower[idx], N - 1)
     up = np.tile(pb.x_upper[idx], N - 1)
     if pb.x_tightening is not None:
         lo += pb.x_tightening[:, idx].ravel()
         up -= pb.x_tightening[:, idx].ravel()
     # x(k)_i = rows z + rows_th theta in [lo, up]  <=>  lo - rows_th theta <= rows z <= up - ...
-    return rows.reshape(-1, N * m), lo, up, -rows_th.reshape(-1, nth)
+    return rows, lo, up, -rows_th
 
 
 def _terminal_map(pb: MpcProblem, P: np.ndarray, Pw: np.ndarray, Phi: np.ndarray):
@@ -323,7 +350,7 @@ def _decide_exogenous(cq: CondensedQp, A, Pw: np.ndarray, Phi: np.ndarray, first
     return CondensedQp(problem=pb, qp=out, T=T, Tth=Tth, decided=decided)
 
 
-def predicted_states(problem: MpcProblem, k: int, rows=None) -> tuple[np.ndarray, np.ndarray]:
+def predicted_states(problem: MpcProblem, k, rows=None) -> tuple[np.ndarray, np.ndarray]:
     """Affine map of predicted states: x(k)[rows] = Gz @ z + Gth @ theta.
 
     For cost terms on chosen predicted states (e.g. a distributed scheme's angles), to be
@@ -332,36 +359,22 @@ def predicted_states(problem: MpcProblem, k: int, rows=None) -> tuple[np.ndarray
     Parameters
     ----------
     problem : MpcProblem
-    k : int
-        Prediction step, 0..N.
+    k : int or sequence of int
+        Prediction step(s), 0..N; for several, the maps are stacked k-major.
     rows : array_like of int, optional
         State indices (default: all n).
 
     Returns
     -------
-    Gz : ndarray, shape (len(rows), N m)
-    Gth : ndarray, shape (len(rows), n_theta)
+    Gz : ndarray, shape (len(k) len(rows), N m)
+    Gth : ndarray, shape (len(k) len(rows), n_theta)
     """
     pb = problem
-    if isinstance(k, bool) or int(k) != k or not 0 <= int(k) <= pb.N:
-        raise ModelError(f"k is {k!r} but should be an integer in 0..{pb.N}")
-    k = int(k)
+    steps = [k] if np.ndim(k) == 0 else list(k)
+    for s in steps:
+        if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or not 0 <= s <= pb.N:
+            raise ModelError(f"k is {s!r} but should be an integer in 0..{pb.N}")
+    steps = [int(s) for s in steps]
     idx = np.arange(pb.n) if rows is None else np.asarray(rows, dtype=int).ravel()
-    P = _powers(_operator(pb.A), pb.B, k)
-    Pw = _powers(_operator(pb.A), pb.W, k)
-    x0 = np.eye(pb.n)
-    for _ in range(k):
-        x0 = pb.A @ x0
-    Gz = np.zeros((idx.size, pb.N * pb.m))
-    Gth = np.zeros((idx.size, pb.n_theta))
-    load = np.zeros((pb.n, pb.p))
-    for _ in range(k):  # sum_{l<k} A^l L
-        load = pb.A @ load + pb.L
-    if k:
-        Gz[:, :k * pb.m] = P[::-1][:, idx].transpose(1, 0, 2).reshape(idx.size, -1)
-        if pb.q:
-            off = pb.n + pb.p
-            Gth[:, off:off + k * pb.q] = Pw[::-1][:, idx].transpose(1, 0, 2).reshape(idx.size, -1)
-    Gth[:, :pb.n] = x0[idx]
-    Gth[:, pb.n:pb.n + pb.p] = load[idx]
-    return Gz, Gth
+    A, last = _operator(pb.A), max(steps)
+    return _trajectory(pb, _powers(A, pb.B, last), _powers(A, pb.W, last), _free_response(pb, A, last), idx, steps)
