@@ -88,7 +88,7 @@ def test_admm_after_an_unplug_that_isolates_an_area_equals_the_centralized_optim
     ctrl.step(np.full(net.n_states, 0.002), net.load_profile()[1])
     after = network_at(net, UNPLUG.time)
     out = ctrl.handle_event(UNPLUG, after)
-    assert out["accepted"] and out["redesigned"][:2] == [1, 3] and set(out["redesigned"]) <= {1, 3, 4}
+    assert out["accepted"] and out["redesigned"] == [1, 3]  # the former neighbours of area 2
     assert ctrl.areas[0].neighbours == () and ctrl.areas[0].d == 0
     ref = _centralized_after(ctrl, after)
     for x, load in _states(after, 8):
@@ -105,6 +105,6 @@ def test_closed_loop_through_an_unplug_that_isolates_an_area(kind, mpc):
     assert res.failure is None and res.status == ["optimal"] * net.Tsim
     (event,) = res.events
     assert event["accepted"] and "2 parts: [1], [3, 4]" in event["note"]
-    if kind in ("admm", "pnp-dempc"):  # local redesign: the former neighbours at most
-        assert set(event["redesigned"]) <= {1, 3, 4}
+    # local redesign (the former neighbours of area 2), or a new controller for every area
+    assert event["redesigned"] == ([1, 3] if kind in ("admm", "pnp-dempc") else [1, 3, 4])
     assert not res.communication.floats[UNPLUG.time:, 0].any()  # area 1 is alone from then on

@@ -50,7 +50,7 @@ def test_the_ladder_certifies_where_the_plain_gains_fail_near_area_437(m1000):
     """The 17 areas within 2 ties of area 437, as a network of their own (each keeps its A_ii, so
     its ties to the rest act as ties to buses at rest): the plain gains find no certified design in
     100 rounds; the ladder's second rung (non-output weights 0.1, R x 0.1) does, and so does the
-    earlier second rung (0.1, 1) given as a number."""
+    rung (0.1, 1) given as a number."""
     full, nbrs = m1000
     keep = neighbourhood(nbrs, 437, 2)
     subs = {a: dataclasses.replace(full[a], coupling={j: C for j, C in full[a].coupling.items() if j in keep})

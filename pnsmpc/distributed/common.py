@@ -20,6 +20,7 @@ step's ``solve_time`` stays wall-clock.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 import scipy.linalg
@@ -90,7 +91,7 @@ def dss_blocks(model: DiscreteModel, network: Network) -> PartitionedModel:
     return pm
 
 
-def same_local_model(a: AreaBlocks, ids_a, b: AreaBlocks, ids_b) -> bool:
+def same_local_model(a: AreaBlocks, ids_a: Sequence[int], b: AreaBlocks, ids_b: Sequence[int]) -> bool:
     """Whether two areas' blocks are equal, bit for bit, their couplings matched by the
     neighbours' ids (``ids_a``, ``ids_b``: the area ids by position of each network)."""
     if a.area_id != b.area_id or not all(np.array_equal(x, y) for x, y in

@@ -142,7 +142,7 @@ def plug_in(current: DistributedTerminal, network_after: Network, area_id: int,
     """Area ``area_id`` joins ``network_after``: redesign it and its neighbours, or refuse.
 
     Returns the decision (``accepted``, ``reason``, ``redesigned`` area ids,
-    ``design_time``) and the terminal ingredients in force afterwards (the old ones when
+    ``design_time``) and the terminal ingredients in force afterwards (``current`` when
     refused).
     """
     subs = area_subsystems(network_after, input_margin)
