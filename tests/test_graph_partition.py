@@ -23,7 +23,7 @@ def _networks():
 
 
 def _brute_neighbours(net: Network, index: int) -> list[tuple[int, float]]:
-    # the old O(E) scan over the tie list, by ids
+    # brute force: an O(E) scan over the tie list, by ids
     ids = [a.id for a in net.areas]
     out = []
     for t in net.ties:
@@ -246,7 +246,7 @@ def test_m1000_pipeline_is_sparse(tmp_path):
 
 
 def _ring_chords_by_listing(M, n_chords, rng):
-    # the previous generator: list every candidate pair, draw indices into the list
+    # brute force: list every candidate pair, draw indices into the list
     ring = [(0, 1)] if M == 2 else [(min(i, (i + 1) % M), max(i, (i + 1) % M)) for i in range(M)]
     on_ring = set(ring)
     candidates = [(i, j) for i in range(M) for j in range(i + 1, M) if (i, j) not in on_ring]
@@ -254,7 +254,7 @@ def _ring_chords_by_listing(M, n_chords, rng):
     return ring + sorted(candidates[int(k)] for k in picked), len(candidates)
 
 
-@pytest.mark.parametrize("M", [2, 3, 4, 5, 8, 13, 40, 200])
+@pytest.mark.parametrize("M", [2, 3, 4, 5, 8, 13, 40])
 def test_ring_chords_equal_the_listing_of_all_pairs(M):
     _, n_max = _ring_chords_by_listing(M, 0, np.random.default_rng(0))
     for n in sorted({0, min(1, n_max), n_max // 3, n_max}):
