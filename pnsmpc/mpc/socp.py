@@ -171,16 +171,15 @@ class CondensedSolver:
     condensed : CondensedQp
     solver : str
         The QP plugin (``"auto"``: :data:`~pnsmpc.settings.DEFAULT_QP_SOLVER`).
-    tol, cache_size, max_law_tries, options
+    tol, cache_size, max_law_tries
         Of the :class:`~pnsmpc.qp.verified.VerifiedQpSolver`.
     """
 
     def __init__(self, condensed: CondensedQp, solver: str = "auto", *, tol: float = VERIFY_TOL,
-                 cache_size: int = LAW_CACHE_SIZE, max_law_tries: int = MAX_LAW_TRIES,
-                 options: dict | None = None) -> None:
+                 cache_size: int = LAW_CACHE_SIZE, max_law_tries: int = MAX_LAW_TRIES) -> None:
         self.condensed = condensed
         self.qp_solver = VerifiedQpSolver(condensed.qp, solver, cache_size=cache_size,
-                                          max_law_tries=max_law_tries, tol=tol, options=options)
+                                          max_law_tries=max_law_tries, tol=tol)
         self._socp: EllipsoidSocp | None = None
 
     @property
