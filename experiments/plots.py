@@ -12,10 +12,15 @@ whatever the network size:
   ``|dP_ref,i| / u_max_i`` over the areas against time, bound 1 drawn) and, per
   controller, heat maps of ``d theta / theta_max`` and ``dP_ref / u_max`` over areas and time.
 
-Each controller gets its own colour, line style and staggered markers (and earlier ones
-are drawn wider underneath), so curves stay distinguishable where they coincide. Load
-steps are vertical red lines. Figures are made with :class:`matplotlib.figure.Figure`
-(no pyplot, no backend switch) and written atomically.
+Each controller gets its own colour (up to 20 distinct ones), line style and staggered
+markers (and earlier ones are drawn wider underneath), and is labelled by its kind and
+terminal design (``"centralized MPCdiag"``, ``"admm MPCzero"``); with several controllers a
+last row of panels shows each one's input minus the first one's, where curves that coincide
+above differ. The legend sits outside the panels, on the right. A run that stopped early is
+drawn up to its last sample and labelled with the step and kind of its failure; an
+experiment without a result is named under the panels. Load steps are vertical red lines
+(in the summary panels too; in the heat maps, red dots at (time, area)). Figures are made with
+:class:`matplotlib.figure.Figure` (no pyplot, no backend switch) and written atomically.
 """
 
 from __future__ import annotations
@@ -31,16 +36,20 @@ from pnsmpc import Network, SimulationResult
 from pnsmpc.io.atomic import atomic_path
 from pnsmpc.network.layout import STATES_PER_AREA
 
-__all__ = ["MAX_WIDTH_PX", "build_figure", "plot_scenario", "tie_powers"]
+__all__ = ["MAX_WIDTH_PX", "build_figure", "label", "plot_scenario", "tie_powers"]
 
 THETA, OMEGA = 0, 1  # positions in an area's states (dtheta, domega, dPm, dPv)
 DPI = 100
 MAX_WIDTH_PX = 4000
 COLUMNS_MAX = 8
 SMALL_MULTIPLES_MAX = 16
-COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan",
+          "black", "tab:gray", "gold", "navy", "lime", "teal", "coral", "indigo", "maroon", "darkkhaki", "orchid",
+          "sienna")
 LINESTYLES = ("-", "--", ":", "-.")
-MARKERS = ("o", "s", "^", "D", "v", "x", "P", "*")
+MARKERS = ("o", "s", "^", "D", "v", "x", "P", "*", "<", ">", "h", "+")
+LEGEND_CHAR = 0.06
+"""Inches per character of a legend entry (font size 7): the legend's width on the right."""
 BOUND = {"color": "0.25", "linestyle": (0, (1, 1)), "linewidth": 0.9}
 
 
@@ -71,6 +80,40 @@ def _style(k: int, n_samples: int) -> dict:
             "linewidth": max(0.9, 2.2 - 0.45 * k), "zorder": 3 + k}
 
 
+def label(result: SimulationResult) -> str:
+    """The legend entry of a run: controller kind and terminal design (``"centralized MPCzero"``,
+    whose result is labelled ``"MPCzero"``), and the failure of a run that stopped early."""
+    name = result.controller or "controller"
+    if name.startswith("MPC") and " " not in name:
+        name = f"centralized {name}"
+    if result.failure is not None:
+        name += f" (failed at step {result.failure.step}: {result.failure.kind})"
+    return name
+
+
+def _legend_width(results: Sequence[SimulationResult]) -> float:
+    """Inches to keep right of the panels for the legend's longest entry."""
+    return 0.7 + LEGEND_CHAR * max([len(label(r)) for r in results] + [12])
+
+
+def _legend(fig: Figure, axes) -> None:
+    """One legend for the figure, right of the panels (entries of every axes, each label once)."""
+    handles: dict[str, object] = {}
+    for ax in np.ravel(axes):
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
+    if handles:
+        fig.legend(list(handles.values()), list(handles), loc="upper right", fontsize=7, frameon=False,
+                   bbox_to_anchor=(1.0, 1.0 - 0.55 / fig.get_figheight()))
+
+
+def _missing(fig: Figure, missing: Sequence[str]) -> None:
+    """Name the experiments that have no result to draw, under the panels."""
+    if missing:
+        fig.text(0.01, 0.005, "not shown (no result): " + "; ".join(missing), fontsize=7, color="tab:red",
+                 va="bottom", wrap=True)
+
+
 def _mark_loads(network: Network, axes_of_area) -> None:
     for step in network.load_steps:
         for ax in axes_of_area(network.area_index(step.area)):
@@ -88,21 +131,25 @@ def _small_multiples(network: Network, results: Sequence[SimulationResult]) -> F
     M = network.n_areas
     cols = min(M, COLUMNS_MAX)
     blocks = math.ceil(M / cols)
-    fig = Figure(figsize=(2.9 * cols + 0.9, 1.7 * 4 * blocks + 0.9))
-    axes = fig.subplots(4 * blocks, cols, sharex=True, squeeze=False)
+    rows = 5 if len(results) > 1 else 4  # the last row: each input minus the first controller's
+    legend = _legend_width(results)
+    fig = Figure(figsize=(2.9 * cols + 0.9 + legend, 1.7 * rows * blocks + 1.1))
+    axes = fig.subplots(rows * blocks, cols, sharex=True, squeeze=False)
 
     def panel(a: int, row: int):
-        return axes[4 * (a // cols) + row, a % cols]
+        return axes[rows * (a // cols) + row, a % cols]
 
     for k, res in enumerate(results):
         kx, ku = np.arange(res.x.shape[0]) * res.Ts, np.arange(res.u.shape[0]) * res.Ts
         ties = tie_powers(network, res.x)
-        kw = _style(k, res.u.shape[0]) | {"label": res.controller}
+        kw = _style(k, res.u.shape[0]) | {"label": label(res)}
         for a in range(M):
             panel(a, 0).plot(kx, res.x[:, STATES_PER_AREA * a + THETA], **kw)
             panel(a, 1).plot(kx, res.x[:, STATES_PER_AREA * a + OMEGA], **kw)
             panel(a, 2).plot(kx, ties[:, a], **kw)
             panel(a, 3).step(ku, res.u[:, a], where="post", **kw)
+            if rows == 5:
+                panel(a, 4).step(ku, res.u[:, a] - results[0].u[:, a], where="post", **kw)
     if results:
         ku = np.arange(results[0].u.shape[0]) * results[0].Ts
         for a in range(M):
@@ -114,14 +161,15 @@ def _small_multiples(network: Network, results: Sequence[SimulationResult]) -> F
                 panel(a, row).axhline(sign * bound, **BOUND, label="bound" if sign > 0 else None)
         panel(a, 0).set_title(f"area {area.id}", fontsize=9)
         if a % cols == 0:
-            for row, label in enumerate(("dθ [rad]", "dω [p.u.]", "dP_tie [p.u.]", "dP_ref [p.u.]")):
-                panel(a, row).set_ylabel(label, fontsize=8)
+            names = ("dθ [rad]", "dω [p.u.]", "dP_tie [p.u.]", "dP_ref [p.u.]", "dP_ref - first's [p.u.]")
+            for row, name in enumerate(names[:rows]):
+                panel(a, row).set_ylabel(name, fontsize=8)
     for b in range(blocks * cols - M):  # unused panels of the last row of blocks
-        for row in range(4):
+        for row in range(rows):
             panel(M + b, row).set_visible(False)
     for ax in axes[-1]:
         ax.set_xlabel("time [s]", fontsize=8)
-    _mark_loads(network, lambda a: [panel(a, r) for r in range(4)])
+    _mark_loads(network, lambda a: [panel(a, r) for r in range(rows)])
     _mark_events(network, axes.ravel())
     for e in network.events:
         panel(0, 0).annotate(f"{e.action} {e.area}", (e.time * network.Ts, 1.0), xycoords=("data", "axes fraction"),
@@ -129,45 +177,72 @@ def _small_multiples(network: Network, results: Sequence[SimulationResult]) -> F
     for ax in axes.ravel():
         ax.grid(True, linewidth=0.3)
         ax.tick_params(labelsize=7)
-    panel(0, 3).legend(fontsize=7, loc="best")
-    fig.subplots_adjust(left=0.6 / fig.get_figwidth() + 0.02, right=0.99, bottom=0.9 / fig.get_figheight(),
-                        top=1.0 - 0.55 / fig.get_figheight(), wspace=0.38, hspace=0.18)
+    _legend(fig, axes)
+    fig.subplots_adjust(left=0.6 / fig.get_figwidth() + 0.02, right=1.0 - legend / fig.get_figwidth(),
+                        bottom=0.75 / fig.get_figheight(), top=1.0 - 0.55 / fig.get_figheight(), wspace=0.38,
+                        hspace=0.18)
     return fig
 
 
 def _heat_maps(network: Network, results: Sequence[SimulationResult]) -> Figure:
     theta_max, u_max = network.theta_max, network.u_max
-    fig = Figure(figsize=(14.0, 3.0 + 2.6 * max(len(results), 1)))
-    axes = fig.subplots(1 + len(results), 2, squeeze=False)
+    legend = _legend_width(results)
+    fig = Figure(figsize=(21.0 + legend, 3.4 + 2.6 * max(len(results), 1)))
+    axes = fig.subplots(1 + len(results), 3, squeeze=False)
+    omega = network.theta_indices() + OMEGA
     for k, res in enumerate(results):
         t = np.arange(res.x.shape[0]) * res.Ts
         th = res.x[:, network.theta_indices()] / theta_max
         uu = res.u / u_max
-        kw = _style(k, res.u.shape[0]) | {"label": res.controller}
+        kw = _style(k, res.u.shape[0]) | {"label": label(res)}
         axes[0, 0].plot(t, np.abs(th).max(axis=1), **kw)
-        axes[0, 1].step(t[:-1], np.abs(uu).max(axis=1), where="post", **kw)
-        for col, (data, name) in enumerate(((th, "dθ / θ_max"), (uu, "dP_ref / u_max"))):
+        axes[0, 1].plot(t, np.abs(res.x[:, omega]).max(axis=1), **kw)
+        axes[0, 2].step(t[:-1], np.abs(uu).max(axis=1), where="post", **kw)
+        for col, (data, name) in zip((0, 2), ((th, "dθ / θ_max"), (uu, "dP_ref / u_max"))):
             ax = axes[1 + k, col]
             image = ax.imshow(data.T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-1.0, vmax=1.0,
                               extent=(0.0, data.shape[0] * res.Ts, 0.5, network.n_areas + 0.5),
                               interpolation="nearest")
-            ax.set_title(f"{res.controller}: {name} (colour limits = the bounds)", fontsize=9)
+            ax.set_title(f"{label(res)}: {name} (colour limits = the bounds)", fontsize=9)
             ax.set_ylabel("area (state order)", fontsize=8)
             fig.colorbar(image, ax=ax, fraction=0.03)
-    for col, name in enumerate(("max over areas of |dθ_i| / θ_max,i", "max over areas of |dP_ref,i| / u_max,i")):
-        axes[0, col].axhline(1.0, **BOUND, label="bound")
+            _load_dots(network, ax)
+        ax = axes[1 + k, 1]
+        w = res.x[:, omega]
+        lim = max(float(np.nanmax(np.abs(w), initial=0.0)), 1e-12)
+        image = ax.imshow(w.T, aspect="auto", origin="lower", cmap="PuOr_r", vmin=-lim, vmax=lim,
+                          extent=(0.0, w.shape[0] * res.Ts, 0.5, network.n_areas + 0.5), interpolation="nearest")
+        ax.set_title(f"{label(res)}: dω [p.u.]", fontsize=9)
+        fig.colorbar(image, ax=ax, fraction=0.03)
+        _load_dots(network, ax)
+    titles = ("max over areas of |dθ_i| / θ_max,i", "max over areas of |dω_i| [p.u.]",
+              "max over areas of |dP_ref,i| / u_max,i")
+    for col, name in enumerate(titles):
+        if col != 1:
+            axes[0, col].axhline(1.0, **BOUND, label="bound")
         axes[0, col].set_title(name, fontsize=9)
         axes[0, col].grid(True, linewidth=0.3)
-    axes[0, 0].legend(fontsize=7, loc="best")
+    for time in sorted({s.time for s in network.load_steps}):
+        for ax in axes[0]:
+            ax.axvline(time * network.Ts, color="tab:red", linewidth=0.6, alpha=0.6, zorder=1)
+    _legend(fig, axes[0])
     _mark_events(network, axes.ravel())
     for ax in axes[-1]:
         ax.set_xlabel("time [s]", fontsize=8)
-    fig.subplots_adjust(left=0.06, right=0.97, bottom=0.6 / fig.get_figheight(),
+    fig.subplots_adjust(left=0.04, right=1.0 - legend / fig.get_figwidth(), bottom=0.8 / fig.get_figheight(),
                         top=1.0 - 0.6 / fig.get_figheight(), wspace=0.2, hspace=0.45)
     return fig
 
 
-def build_figure(network: Network, results: Sequence[SimulationResult]) -> Figure:
+def _load_dots(network: Network, ax) -> None:
+    """A load step as a red dot at its (time, area) on a heat map (rows: areas in state order)."""
+    if network.load_steps:
+        ax.scatter([s.time * network.Ts for s in network.load_steps],
+                   [network.area_index(s.area) + 1 for s in network.load_steps], s=6, c="tab:red", zorder=4)
+
+
+def build_figure(network: Network, results: Sequence[SimulationResult], missing: Sequence[str] = (),
+                 scheme: str = "") -> Figure:
     """The figure of one scenario and discretization (see the module docstring).
 
     Parameters
@@ -175,7 +250,11 @@ def build_figure(network: Network, results: Sequence[SimulationResult]) -> Figur
     network : Network
         The network the results belong to (areas, bounds, ties, load steps).
     results : sequence of SimulationResult
-        The runs to overlay, one per controller (label from ``result.controller``).
+        The runs to overlay, one per controller (labels by :func:`label`).
+    missing : sequence of str
+        Experiments without a result (each ``"<controller>: <reason>"``), named on the figure.
+    scheme : str
+        The discretization, for the title (default: the first result's).
 
     Returns
     -------
@@ -186,14 +265,18 @@ def build_figure(network: Network, results: Sequence[SimulationResult]) -> Figur
         fig = _small_multiples(network, results)
     else:
         fig = _heat_maps(network, results)
-    scheme = results[0].scheme if results else ""
-    fig.suptitle(f"{network.name}, discretization {scheme} (red lines: load steps; dotted: bounds"
+    _missing(fig, missing)
+    scheme = scheme or (results[0].scheme if results else "")
+    loads = "red lines: load steps" if network.n_areas <= SMALL_MULTIPLES_MAX else \
+        "red lines and dots: load steps"
+    fig.suptitle(f"{network.name}, discretization {scheme} ({loads}; dotted: bounds"
                  f"{'; black dashed: plug-in/unplug events' if network.events else ''})",
                  fontsize=11)
     return fig
 
 
-def plot_scenario(network: Network, results: Sequence[SimulationResult], path: Path) -> Path:
+def plot_scenario(network: Network, results: Sequence[SimulationResult], path: Path,
+                  missing: Sequence[str] = (), scheme: str = "") -> Path:
     """Draw the results of one scenario and discretization into a PNG file (atomically).
 
     Parameters
@@ -203,13 +286,15 @@ def plot_scenario(network: Network, results: Sequence[SimulationResult], path: P
         The runs to overlay (several controllers of one experiment, or several experiments).
     path : Path
         PNG file to write.
+    missing, scheme
+        As in :func:`build_figure`.
 
     Returns
     -------
     Path
         ``path``.
     """
-    fig = build_figure(network, results)
+    fig = build_figure(network, results, missing, scheme)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=DPI, format="png")
     return path

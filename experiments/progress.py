@@ -1,4 +1,6 @@
-"""Elapsed time of a long step on stderr (tqdm), shown only when it takes more than 2 s."""
+"""Progress of long work on stderr (tqdm), shown only when it takes more than 2 s: the elapsed
+time of a step (:func:`elapsed`, e.g. a controller's build) and the samples of a closed loop
+(:func:`samples`)."""
 
 from __future__ import annotations
 
@@ -6,11 +8,11 @@ import contextlib
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 from tqdm import tqdm
 
-__all__ = ["elapsed"]
+__all__ = ["elapsed", "samples"]
 
 DELAY = 2.0
 """Seconds before anything is shown: quick steps stay silent."""
@@ -53,3 +55,29 @@ def elapsed(label: str, *, enabled: bool = True, interval: float = 1.0) -> Itera
         bar.close()
         if shown.is_set():
             print(f"\r{label}: done in {time.monotonic() - start:.1f} s", file=sys.stderr, flush=True)
+
+
+@contextlib.contextmanager
+def samples(label: str, total: int, *, enabled: bool = True) -> Iterator[Callable[[int], None] | None]:
+    """A closed loop's progress: yields the ``on_step(k)`` callback of
+    :func:`pnsmpc.simulate_closed_loop` (None when not ``enabled``); the bar (samples done,
+    rate, ETA) appears on stderr once the loop has run :data:`DELAY` seconds.
+
+    Parameters
+    ----------
+    label : str
+        What runs, e.g. ``"ring200/Dss_admm_MPCzero: simulating"``.
+    total : int
+        Samples of the run (``Tsim``).
+    enabled : bool
+        False: nothing is shown (``--quiet``).
+    """
+    if not enabled:
+        yield None
+        return
+    bar = tqdm(total=total, desc=label, unit="sample", delay=DELAY, file=sys.stderr, leave=False,
+               dynamic_ncols=True, mininterval=0.5)
+    try:
+        yield lambda k: bar.update(k + 1 - bar.n)
+    finally:
+        bar.close()

@@ -21,20 +21,18 @@ from experiments.runner import experiment_key
 from pnsmpc.io.atomic import write_text_atomic
 
 MPC_ORDER = ("full", "diag", "zero")
-CSV_FIELDS = ("scenario", "discretization", "mpc", "status", "eta", "phi", "paper_eta", "paper_phi",
+CSV_FIELDS = ("scenario", "discretization", "mpc", "controller", "status", "eta", "phi", "paper_eta", "paper_phi",
               "eta_diff", "phi_diff", "steps", "steps_optimal", "design_time", "controller_build_time",
               "simulation_time", "step_time_mean", "step_time_median", "step_time_max", "wall_time", "reason")
-
-#: Tolerances against the paper, checked by tests/test_tables.py (a fact of the CI, not of this run).
-TOLERANCE_NOTE = ("Tolerances checked in CI: eta (all) and Phi (MPCzero) within 5e-5 of the paper; "
-                  "Phi (MPCfull, MPCdiag) within 2e-4 of the paper.")
+"""Columns of ``results.csv``; the paper's values (``paper_*``, ``*_diff``) only on the rows of
+the centralized controller of a built-in scenario, the paper's own experiments."""
 
 
 def _reference_gaps(records: Sequence[dict[str, Any]], mpcs: tuple[str, ...]) -> dict[str, Any] | None:
     """This run against the benchmark's reference runs: Phi and eta gaps, steps, solvers."""
     rows = [(r, REFERENCE[(r["scenario"], r["discretization"], r["mpc"])]) for r in records
-            if r.get("controller", "centralized") == "centralized" and r["mpc"] in mpcs and r.get("eta") is not None and r.get("phi") is not None
-            and (r["scenario"], r["discretization"], r["mpc"]) in REFERENCE]
+            if r.get("paper") and r["mpc"] in mpcs and r.get("eta") is not None and r.get("phi") is not None
+            and (r["scenario"], r["discretization"], r["mpc"]) in REFERENCE]  # the paper's own experiments
     if not rows:
         return None
     phi = [ref[1] - r["phi"] for r, ref in rows]
@@ -79,12 +77,17 @@ def _diff(value: float | None, ref: float | None) -> str:
     return "n/a" if value is None or ref is None else f"{value - ref:+.1e}"
 
 
-def json_text(records: Sequence[dict[str, Any]], timings: dict[str, Any] | None = None) -> str:
-    """The text of ``results.json``: ``{"experiments": [...], "timings": {...}}``, floats exact.
+def json_text(records: Sequence[dict[str, Any]], timings: dict[str, Any] | None = None,
+              skipped: Sequence[str] = ()) -> str:
+    """The text of ``results.json``: ``{"experiments": [...], "skipped": [...], "timings": {...}}``,
+    floats exact.
 
-    ``timings`` (the whole sweep's wall time, worker count) is omitted when None.
+    ``skipped``: the combinations asked for that a controller does not support (omitted when
+    none); ``timings`` (the whole sweep's wall time, worker count) is omitted when None.
     """
     doc: dict[str, Any] = {"experiments": list(records)}
+    if skipped:
+        doc["skipped"] = list(skipped)
     if timings is not None:
         doc["timings"] = timings
     return json.dumps(doc, indent=1, allow_nan=False) + "\n"
@@ -97,7 +100,7 @@ def csv_text(records: Sequence[dict[str, Any]]) -> str:
     writer.writeheader()
     for rec in records:
         paper, timings = rec.get("paper") or {}, rec.get("timings") or {}
-        row = {k: rec.get(k) for k in ("scenario", "discretization", "mpc", "status", "eta", "phi",
+        row = {k: rec.get(k) for k in ("scenario", "discretization", "mpc", "controller", "status", "eta", "phi",
                                        "steps", "steps_optimal", "reason")}
         row.update(paper_eta=paper.get("eta"), paper_phi=paper.get("phi"),
                    eta_diff=paper.get("eta_diff"), phi_diff=paper.get("phi_diff"))
@@ -165,44 +168,80 @@ def _failures(records: Sequence[dict[str, Any]]) -> list[str]:
 
 
 def console_text(records: Sequence[dict[str, Any]]) -> str:
-    """The two tables (and any non-ok experiment) as plain text for the terminal."""
+    """The two tables of the centralized controller (and any non-ok experiment) as plain text
+    for the terminal; the ranking of other controllers is in ``tables.md``."""
     paper = any(r.get("paper") for r in records)
     eta_title = "eta (paper Table 'simulationsEta'; diff = ours - paper)" if paper else "eta"
     phi_title = "Phi (paper Table 'simulationsPhi'; diff = ours - paper)" if paper else "Phi"
-    parts = [eta_title, index_table(records, "eta", markdown=False),
-             "", phi_title, index_table(records, "phi", markdown=False)]
+    parts = []
+    if any(r.get("controller", "centralized") == "centralized" for r in records):
+        parts += [eta_title, index_table(records, "eta", markdown=False),
+                  "", phi_title, index_table(records, "phi", markdown=False)]
+    if any(r.get("controller", "centralized") != "centralized" for r in records):
+        parts += ["" if parts else None, "The ranking of the other controllers is in tables.md."]
     bad = _failures(records)
     if bad:
         parts += ["", "Experiments not ok:"] + bad
-    return "\n".join(parts) + "\n"
+    return "\n".join(p for p in parts if p is not None) + "\n"
 
 
-def markdown_text(records: Sequence[dict[str, Any]]) -> str:
-    """The text of ``tables.md``: both tables, tolerances and the note on full/diag Phi."""
+def _paper_gaps(records: Sequence[dict[str, Any]]) -> str | None:
+    """This run's largest differences from the paper's printed values, or None without any."""
+    rows = [r for r in records if (r.get("paper") or {}).get("eta_diff") is not None]
+    if not rows:
+        return None
+    parts = []
+    for group, mpcs in (("MPCfull/MPCdiag", ("full", "diag")), ("MPCzero", ("zero",))):
+        sel = [r for r in rows if r["mpc"] in mpcs]
+        if sel:
+            parts.append(f"{group}: |eta - paper| <= {max(abs(r['paper']['eta_diff']) for r in sel):.2g}, "
+                         f"|Phi - paper| <= {max(abs(r['paper']['phi_diff']) for r in sel):.2g}")
+    count = f"{len(rows)} experiment{'s' if len(rows) > 1 else ''} of the paper"
+    return f"In this run ({count}): " + "; ".join(parts) + "."
+
+
+def _title(records: Sequence[dict[str, Any]]) -> str:
+    names = ", ".join(dict.fromkeys(r["scenario"] for r in records))
+    if any(r.get("paper") for r in records):
+        return "# HYCON2 PNS benchmark: performance indexes"
+    return f"# Performance indexes: {names}" if names else "# Performance indexes"
+
+
+def markdown_text(records: Sequence[dict[str, Any]], skipped: Sequence[str] = ()) -> str:
+    """The text of ``tables.md``: the index tables of the centralized controller (beside the
+    paper's values for its experiments), this run's differences from the paper and the note on
+    the reference runs (computed from the records), the ranking, what was skipped and what
+    was not ok."""
     with_paper = any(r.get("paper") for r in records)
-    parts = ["# HYCON2 PNS benchmark: performance indexes", ""]
-    if with_paper:
-        parts += [f"Paper values are printed with four decimals (rounding up to {PRINT_ROUNDING:g}); "
-                  "diff = ours - paper.", ""]
-    eta_title, phi_title = ("## eta (paper Table `simulationsEta`)", "## Phi (paper Table `simulationsPhi`)") \
-        if with_paper else ("## eta", "## Phi")
-    parts += [eta_title, "", index_table(records, "eta", markdown=True), "",
-              phi_title, "", index_table(records, "phi", markdown=True), ""]
-    if with_paper:
-        parts += [TOLERANCE_NOTE, ""]
-        note = reference_note(records)
-        if note is not None:
-            parts += ["**Note on the benchmark's reference runs.** " + note, ""]
+    central = any(r.get("controller", "centralized") == "centralized" for r in records)
+    parts = [_title(records), ""]
+    if central:
+        if with_paper:
+            parts += [f"Paper values are printed with four decimals (rounding up to {PRINT_ROUNDING:g}); "
+                      "diff = ours - paper.", ""]
+        eta_title, phi_title = ("## eta (paper Table `simulationsEta`)", "## Phi (paper Table `simulationsPhi`)") \
+            if with_paper else ("## eta", "## Phi")
+        parts += [eta_title, "", index_table(records, "eta", markdown=True), "",
+                  phi_title, "", index_table(records, "phi", markdown=True), ""]
+    gaps = _paper_gaps(records)
+    if gaps is not None:
+        parts += [gaps, ""]
+    note = reference_note(records)
+    if note is not None:
+        parts += ["**Note on the benchmark's reference runs.** " + note, ""]
     ranking = ranking_markdown(records)
     if ranking:
         parts += [ranking]
+    if skipped:
+        parts += ["## Not run", ""] + [f"- {line}" for line in skipped] + [""]
     bad = _failures(records)
     if bad:
         parts += ["## Experiments not ok", ""] + bad + [""]
     return "\n".join(parts)
 
 
-def write_reports(records: Sequence[dict[str, Any]], out: Path, timings: dict[str, Any] | None = None) -> list[Path]:
+def write_reports(records: Sequence[dict[str, Any]], out: Path, timings: dict[str, Any] | None = None,
+                  skipped: Sequence[str] = ()) -> list[Path]:
     """Write ``results.json``, ``results.csv`` and ``tables.md`` into ``out``, atomically.
 
     Parameters
@@ -212,14 +251,16 @@ def write_reports(records: Sequence[dict[str, Any]], out: Path, timings: dict[st
         Existing output folder.
     timings : dict, optional
         Sweep-level timings stored under ``results.json``'s top-level ``"timings"``.
+    skipped : sequence of str
+        The combinations not run, and why (``results.json``'s ``"skipped"``, ``tables.md``).
 
     Returns
     -------
     list of Path
         The files written.
     """
-    files = [(out / "results.json", json_text(records, timings)), (out / "results.csv", csv_text(records)),
-             (out / "tables.md", markdown_text(records))]
+    files = [(out / "results.json", json_text(records, timings, skipped)), (out / "results.csv", csv_text(records)),
+             (out / "tables.md", markdown_text(records, skipped))]
     for path, text in files:
         write_text_atomic(path, text)
     return [p for p, _ in files]

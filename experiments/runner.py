@@ -6,9 +6,14 @@ a failing experiment: the failure is recorded in the returned record (``status``
 ``"failed"`` and a ``reason``), so a sweep goes on with the other experiments.
 
 Record keys (kept stable, other tools read them): ``scenario`` (the network's name),
-``discretization``, ``mpc``, ``eta``, ``phi``, ``status`` (``"ok"``, ``"degraded"``,
-``"failed"``), ``reason``, ``steps``, ``steps_optimal``, ``status_counts``,
-``path_counts``, ``design``, ``paper``, and ``timings`` (the only values that change
+``discretization``, ``mpc``, ``controller``, ``eta``, ``phi``, ``status`` (``"ok"``,
+``"degraded"``: a step not solved to optimality, a design not certified or a bound violated
+beyond :data:`pnsmpc.settings.CONSTRAINT_VIOLATION_TOL`; ``"failed"``: no run, or one that
+stopped early), ``reason``, ``failure`` (the step, kind, detail and traceback of a run that
+stopped early), ``steps``, ``steps_optimal``, ``status_counts``, ``path_counts``,
+``design``, ``paper`` (the paper's values, for the centralized controller of a built-in
+scenario only: the paper's tables are centralized MPC's), ``events``, the ranking's fields
+(:data:`experiments.ranking.RANKING_KEYS`) and ``timings`` (the only values that change
 from one run to the next).
 """
 
@@ -24,12 +29,12 @@ from typing import Any
 import numpy as np
 
 from experiments.paper import paper_values
-from experiments.progress import elapsed
+from experiments.progress import elapsed, samples
 from experiments.ranking import ranking_fields, ranking_step_times
 from lmi import TerminalDesign
 from pnsmpc import Network, SimulationResult, make_controller, simulate_closed_loop
 from pnsmpc.factory import event_options
-from pnsmpc.network.events import network_at
+from pnsmpc.settings import CONSTRAINT_VIOLATION_TOL
 
 MPC_NAMES = ("full", "diag", "zero")
 DISCRETIZATION_NAMES = ("D", "Dss")
@@ -54,7 +59,7 @@ class ExperimentSpec:
     controller : str
         ``"centralized"`` or another kind of :func:`pnsmpc.make_controller`.
     progress : bool
-        Show the elapsed time of a terminal design that takes more than 2 s (on stderr).
+        Show the progress of a build or a closed loop that takes more than 2 s (on stderr).
     """
 
     network: Network
@@ -93,13 +98,12 @@ def _finite(value: float | None) -> float | None:
 
 def _build(spec: ExperimentSpec) -> tuple[Any, list[str]]:
     """The experiment's controller (via :func:`pnsmpc.make_controller`) and the design's warnings."""
-    show = spec.progress and spec.mpc != "zero"
-    with warnings.catch_warnings(record=True) as caught, \
-            elapsed(f"{spec.key}: building (terminal design)", enabled=show):
+    what = "building (terminal design)" if spec.mpc != "zero" else "building"
+    with warnings.catch_warnings(record=True) as caught, elapsed(f"{spec.key}: {what}", enabled=spec.progress):
         warnings.simplefilter("always")  # kept in the record, not on the terminal
-        net = network_at(spec.network, 0) if spec.network.events else spec.network  # events: rebuilt later
-        ctrl = make_controller(net, spec.discretization, spec.mpc, controller=spec.controller,
-                               solver=spec.solver, options=_event_options(spec))
+        # with events: the controller of the areas in at t = 0, rebuilt or told at each event
+        ctrl = make_controller(spec.network, spec.discretization, spec.mpc, controller=spec.controller,
+                               solver=spec.solver)
     return ctrl, sorted({str(w.message) for w in caught})
 
 
@@ -126,14 +130,14 @@ def _design_info(spec: ExperimentSpec, design: Any, caught: list[str]) -> dict[s
             "warnings": caught}
 
 
-def _classify(result: SimulationResult, design: Any) -> tuple[str, str | None]:
+def _classify(result: SimulationResult, design: Any, violation: str | None) -> tuple[str, str | None]:
     if result.failure is not None:
         return "failed", f"the run stopped at {result.failure}"
     steps = len(result.status)
     bad = steps - sum(s == "optimal" for s in result.status)
     if not (math.isfinite(result.eta) and math.isfinite(result.phi)):
         return "failed", "the closed loop produced non-finite eta or Phi"
-    reasons = []
+    reasons = [f"constraint violated: {violation} (tolerance {CONSTRAINT_VIOLATION_TOL:g})"] if violation else []
     if bad:
         others = Counter(s for s in result.status if s != "optimal")
         detail = ", ".join(f"{k}: {v}" for k, v in sorted(others.items()))
@@ -155,7 +159,8 @@ def base_record(spec: ExperimentSpec) -> dict[str, Any]:
     dict
         ``scenario``, ``discretization``, ``mpc``, ``paper`` and empty result fields.
     """
-    paper = paper_values(spec.network.name, spec.discretization, spec.mpc) if spec.builtin else None
+    comparable = spec.builtin and spec.controller == "centralized"  # the paper's tables are centralized MPC's
+    paper = paper_values(spec.network.name, spec.discretization, spec.mpc) if comparable else None
     return {
         "scenario": spec.network.name, "discretization": spec.discretization, "mpc": spec.mpc,
         "controller": spec.controller,
@@ -222,7 +227,9 @@ def _run(spec: ExperimentSpec) -> ExperimentOutcome:
         record["design"] = _design_info(spec, design, caught)
         start = time.perf_counter()
         label = "" if ctrl_spec is not None else f"{spec.controller} MPC{spec.mpc}"  # user object
-        result = simulate_closed_loop(net, ctrl, label=label, rebuild=_rebuilder(spec) if net.events else None)
+        with samples(f"{spec.key}: simulating", net.Tsim, enabled=spec.progress) as on_step:
+            result = simulate_closed_loop(net, ctrl, label=label, on_step=on_step,
+                                          rebuild=_rebuilder(spec) if net.events else None)
         timings["simulation_time"] = time.perf_counter() - start
     except Exception as exc:  # a failed experiment is recorded, the sweep goes on
         record["reason"] = f"{type(exc).__name__}: {exc}"
@@ -233,7 +240,9 @@ def _run(spec: ExperimentSpec) -> ExperimentOutcome:
         timings.update(step_time_mean=float(steps.mean()), step_time_median=float(np.median(steps)),
                        step_time_max=float(steps.max()))
     timings["wall_time"] = time.perf_counter() - wall
-    record["status"], record["reason"] = _classify(result, design)
+    record.update(ranking_fields(result, ctrl, net))
+    timings.update(ranking_step_times(result))
+    record["status"], record["reason"] = _classify(result, design, record["violation"])
     record["failure"] = None if result.failure is None else result.failure.as_record()
     record["events"] = list(result.events)
     record.update(
@@ -242,8 +251,6 @@ def _run(spec: ExperimentSpec) -> ExperimentOutcome:
         status_counts=dict(sorted(Counter(result.status).items())),
         path_counts=dict(sorted((getattr(ctrl, "path_counts", None) or Counter(result.path)).items())),
     )
-    record.update(ranking_fields(result, ctrl, net))
-    timings.update(ranking_step_times(result))
     paper = record["paper"]
     if paper is not None and record["eta"] is not None and record["phi"] is not None:
         paper.update(eta_diff=record["eta"] - paper["eta"], phi_diff=record["phi"] - paper["phi"])

@@ -37,7 +37,7 @@ if __name__ == "__main__":
     for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(_name, "1")
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
 
@@ -63,8 +63,8 @@ from pnsmpc import (
     read_network,
     save_mat,
 )
-from pnsmpc.control.preflight import check_network, overload_notes
-from pnsmpc.factory import formulation, supported_mpc
+from pnsmpc.control.preflight import check_network, network_notes
+from pnsmpc.factory import DISTRIBUTED_KINDS, supported_mpc
 from pnsmpc.network.scenarios import BUILTIN_NAMES
 
 EXIT_CODES = """\
@@ -74,6 +74,9 @@ exit codes:
   2    bad usage or input, refused before any work (one line on stderr, nothing written)
   130  interrupted"""
 _COST = {"full": 0, "diag": 1, "zero": 2}  # submission rank in a process pool
+LOCAL_DISCRETIZATIONS = ("Dss",)
+"""The model of every distributed controller (:func:`pnsmpc.make_controller` refuses ``D``:
+their local problems are the Dss partition's)."""
 _SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
 
@@ -116,30 +119,18 @@ def _pick(values: Sequence[str], allowed: Sequence[str], what: str, aliases: dic
     return [a for a in allowed if a in chosen]  # canonical order, duplicates dropped
 
 
-def _preflight(net, where: str, centralized: bool) -> None:
-    """Refuse, before any work, a network that cannot run (memory, numerics), naming the field."""
-    try:
-        check_network(net, centralized=centralized)
-    except NetworkError as exc:
-        raise UsageError(f"{where}: {exc}") from None
-
-
-def _networks(args: argparse.Namespace, centralized: Callable[[Network], bool]) -> tuple[list, bool]:
-    """The networks to run, each preflighted (``centralized(net)``: also the condensed QP's memory)."""
+def _networks(args: argparse.Namespace) -> tuple[list[tuple[Network, str]], bool]:
+    """The networks to run with where each comes from (its file, or the built-in name)."""
     if args.network is None:
         aliases = {n: n for n in BUILTIN_NAMES} | {n[-1]: n for n in SCENARIO_NAMES}  # and "pnp" (events)
         names = _pick(args.scenario or SCENARIO_NAMES, BUILTIN_NAMES, "scenario", aliases)
-        nets = [load_scenario(n) for n in names]
-        for net in nets:
-            _preflight(net, net.name, centralized(net))
-        return nets, True
+        return [(load_scenario(n), n) for n in names], True
     nets, seen = [], {}
     for path in args.network:
         try:
             net = read_network(path)
         except NetworkFileError as exc:
             raise UsageError(str(exc)) from None
-        _preflight(net, path, centralized(net))
         if not _SAFE_NAME.match(net.name):
             raise UsageError(f"{path}: name: expected letters, digits, '.', '_' or '-' (it names the output "
                              f"folder), found {net.name!r}")
@@ -147,8 +138,24 @@ def _networks(args: argparse.Namespace, centralized: Callable[[Network], bool]) 
             raise UsageError(f"{path}: name: expected a name not used by another network file, "
                              f"found {net.name!r} (also in {seen[net.name]})")
         seen[net.name] = path
-        nets.append(net)
+        nets.append((net, path))
     return nets, False
+
+
+def _preflight(specs: Sequence[ExperimentSpec], where: dict[str, str]) -> None:
+    """Refuse, before any work, an experiment that cannot run (memory of its trajectories and
+    controller, numerics), naming the network and the field."""
+    done = set()
+    for spec in specs:
+        key = (spec.network.name, spec.controller, spec.discretization, spec.mpc)
+        if key in done:
+            continue
+        done.add(key)
+        try:
+            check_network(spec.network, controller=spec.controller, discretization=spec.discretization,
+                          mpc=spec.mpc)
+        except NetworkError as exc:
+            raise UsageError(f"{where[spec.network.name]}: {exc}") from None
 
 
 def _check_solver(name: str) -> str:
@@ -179,60 +186,79 @@ def _check_out(out: Path) -> None:
         raise UsageError(f"--out {out}: cannot write in {probe} ({exc.strerror or exc})") from None
 
 
-def resolve(args: argparse.Namespace) -> tuple[list[ExperimentSpec], Path]:
+def resolve(args: argparse.Namespace) -> tuple[list[ExperimentSpec], Path, list[str]]:
     """Validate the parsed arguments and list the experiments, in a fixed order.
+
+    Returns
+    -------
+    specs : list of ExperimentSpec
+    out : Path
+    skipped : list of str
+        The combinations asked for that a controller does not support, and why (not run).
 
     Raises
     ------
     UsageError
-        On any unknown name, bad network file, bad solver, bad ``--jobs`` or unwritable ``--out``.
+        On any unknown name, bad network file, bad solver, bad ``--jobs``, unwritable ``--out``,
+        nothing left to run, or an experiment that cannot run (:func:`_preflight`).
     """
     discs = _pick(args.discretization or DISCRETIZATION_NAMES, DISCRETIZATION_NAMES, "discretization",
                   {d.lower(): d for d in DISCRETIZATION_NAMES})
     mpcs = _pick(args.mpc or MPC_NAMES, MPC_NAMES, "MPC",
                  {m: m for m in MPC_NAMES} | {f"mpc{m}": m for m in MPC_NAMES})
-    controllers = _controllers(args.controller or ["centralized"], mpcs, explicit=args.mpc is not None)
-    central = next((ms for c, ms in controllers if c == "centralized"), [])
-    nets, builtin = _networks(args, lambda net: any(formulation(net, m) == "condensed" for m in central))
+    controllers, skipped = _controllers(args.controller or ["centralized"], discs, mpcs)
+    nets, builtin = _networks(args)
     solver = _check_solver(args.solver)
     if args.jobs < 1:
         raise UsageError(f"--jobs: expected an integer >= 1, found {args.jobs}")
     out = Path(args.out)
     _check_out(out)
     specs = [ExperimentSpec(net, d, m, solver, builtin, controller=c, progress=not args.quiet)
-             for net in nets for c, ms in controllers for d in discs for m in ms]
-    return specs, out
+             for net, _ in nets for c, combos in controllers for d, m in combos]
+    _preflight(specs, {net.name: where for net, where in nets})
+    return specs, out, skipped
 
 
-def _controllers(names: Sequence[str], mpcs: list[str], explicit: bool) -> list[tuple[str, list[str]]]:
-    """Each controller (validated, in the given order) with the terminal designs it runs.
+def _controllers(names: Sequence[str], discs: list[str],
+                 mpcs: list[str]) -> tuple[list[tuple[str, list[tuple[str, str]]]], list[str]]:
+    """Each controller (validated, in the given order) with the (discretization, MPC) it runs,
+    and one line per combination asked for that it does not support (skipped, the same whether
+    the list was given or is the default).
 
-    A design the controller does not support is a usage error when ``--mpc`` asked for it,
-    and skipped when it comes from the default list.
+    Raises
+    ------
+    UsageError
+        For an unknown controller, or when no controller has anything to run.
     """
-    out: list[tuple[str, list[str]]] = []
-    for name in names:
-        if name in (c for c, _ in out):
-            continue
+    out: list[tuple[str, list[tuple[str, str]]]] = []
+    skipped: list[str] = []
+    for name in dict.fromkeys(names):
         try:
             supported = supported_mpc(name)
         except PnsmpcError as exc:
             raise UsageError(f"--controller {name}: {exc}") from None
-        missing = [m for m in mpcs if m not in supported]
-        if missing and explicit:
-            raise UsageError(f"--controller {name}: expected --mpc among {', '.join(supported)}, "
-                             f"found {', '.join(missing)}")
-        out.append((name, [m for m in mpcs if m in supported]))
-    return out
+        ok_discs = [d for d in discs if name not in DISTRIBUTED_KINDS or d in LOCAL_DISCRETIZATIONS]
+        ok_mpcs = [m for m in mpcs if m in supported]
+        if len(ok_discs) < len(discs):
+            skipped.append(f"--controller {name}: skipped {', '.join(d for d in discs if d not in ok_discs)} "
+                           f"(a distributed controller runs on the {', '.join(LOCAL_DISCRETIZATIONS)} partition)")
+        if len(ok_mpcs) < len(mpcs):
+            skipped.append(f"--controller {name}: skipped {', '.join(f'MPC{m}' for m in mpcs if m not in ok_mpcs)} "
+                           f"(it supports {', '.join(f'MPC{m}' for m in supported)})")
+        out.append((name, [(d, m) for d in ok_discs for m in ok_mpcs]))
+    if not any(combos for _, combos in out):
+        raise UsageError("nothing to run: " + "; ".join(skipped))
+    return out, skipped
 
 
-def overload_lines(specs: Sequence[ExperimentSpec]) -> list[str]:
-    """The load steps beyond an area's ``u_max``, once per network (stated before the run)."""
+def note_lines(specs: Sequence[ExperimentSpec]) -> list[str]:
+    """What runs but may not be what was meant (:func:`pnsmpc.control.preflight.network_notes`:
+    overloads, load steps of absent areas, implausible bounds), once per network, before the run."""
     lines, seen = [], set()
     for spec in specs:
         if spec.network.name not in seen:
             seen.add(spec.network.name)
-            lines += [f"{spec.network.name}: {note}" for note in overload_notes(spec.network)]
+            lines += [f"{spec.network.name}: {note}" for note in network_notes(spec.network)]
     return lines
 
 
@@ -275,12 +301,13 @@ class _Plots:
         self.pending[key] -= 1
         if not self.enabled or self.pending[key]:
             return
-        results = [o.result for _, _, o in sorted(self.done[key], key=lambda t: t[0]) if o.result is not None]
-        if not results:
-            return
+        done = [o for _, _, o in sorted(self.done[key], key=lambda t: t[0])]
+        results = [o.result for o in done if o.result is not None]
+        missing = [f"{o.record['controller']} MPC{o.record['mpc']}: {o.record['reason']}" for o in done
+                   if o.result is None]
         from experiments.plots import plot_scenario  # matplotlib only when plotting
 
-        args = (spec.network, results, self.out / key[0] / f"{key[1]}.png")
+        args = (spec.network, results, self.out / key[0] / f"{key[1]}.png", missing, key[1])
         self.written.append(args[2])
         if self.pool is None:
             plot_scenario(*args)
@@ -358,11 +385,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code (see the module docstring)."""
     args = build_parser().parse_args(argv)
     try:
-        specs, out = resolve(args)
+        specs, out, skipped = resolve(args)
     except UsageError as exc:
         print(f"python -m experiments.sweep: error: {exc}", file=sys.stderr)
         return 2
-    for line in overload_lines(specs):
+    for line in skipped + note_lines(specs):
         print(f"python -m experiments.sweep: note: {line}", file=sys.stderr)
     start = time.perf_counter()
     previous, note = read_manifest(out)
@@ -374,7 +401,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         outcomes = run_all(specs, out, args.jobs, args.quiet, plots=not args.no_plots, written=written)
         records = [o.record for o in outcomes]
         written += write_reports(records, out, {"wall_time": time.perf_counter() - start, "jobs": args.jobs,
-                                                "plots": not args.no_plots})
+                                                "plots": not args.no_plots}, skipped)
         current = write_manifest(out, written)
         remove_stale(out, previous, [p.relative_to(out).as_posix() for p in written + [current]])
     except KeyboardInterrupt:

@@ -37,6 +37,7 @@ from pnsmpc.model.continuous import continuous_model
 from pnsmpc.model.discretize import SCHEMES, DiscreteModel, discretize
 from pnsmpc.mpc.problem import mpc_problem
 from pnsmpc.mpc.terminal import MPC_NAMES, terminal_design
+from pnsmpc.network.events import network_at
 from pnsmpc.network.network import Network
 
 __all__ = ["CENTRALIZED_OPTIONS", "DISTRIBUTED_KINDS", "MPC_NAMES", "event_options", "formulation",
@@ -241,7 +242,11 @@ def make_controller(network: Network, discretization: str, mpc: str = "zero", *,
     ----------
     network : Network
         Areas, bounds (``theta_max``, ``u_max``), loads and the ``[mpc]`` settings
-        (``N``, ``Q``, ``R``).
+        (``N``, ``Q``, ``R``). A network with events (:mod:`pnsmpc.network.events`) gets the
+        controller of the areas in at t = 0 (:func:`~pnsmpc.network.events.network_at`
+        ``(network, 0)``), which :func:`pnsmpc.simulate_closed_loop` runs and rebuilds or
+        tells of each event; a distributed kind then gets, unless ``options`` are given, the
+        options of a local redesign (:func:`event_options`).
     discretization : {"D", "Dss"}
         The model the controller predicts with.
     mpc : {"full", "diag", "zero"}
@@ -270,13 +275,15 @@ def make_controller(network: Network, discretization: str, mpc: str = "zero", *,
         factory that cannot be imported or returns an object without ``step``.
     NetworkError
         Before any work, when the network cannot run (:func:`pnsmpc.control.preflight.check_network`:
-        memory of the trajectories or of the QP, loads, a non-finite discretization),
+        memory of the trajectories or of the controller, loads, a non-finite discretization),
         naming the field.
     DesignError
         When the terminal design fails (``mpc="full"``/``"diag"``), in the network's terms.
     """
     _check_names(network, discretization, mpc, controller)
-    check_network(network, centralized=controller == "centralized" and formulation(network, mpc) == "condensed")
+    if network.events:
+        network, options = network_at(network, 0), event_options(controller, mpc) if options is None else options
+    check_network(network, controller=controller, discretization=discretization, mpc=mpc)
     model = discretize(continuous_model(network), discretization, network.Ts)
     if not all(np.all(np.isfinite(getattr(model, k))) for k in ("A", "B", "L")):
         trace_nonfinite(network)

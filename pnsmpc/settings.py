@@ -8,6 +8,8 @@ tolerances: it knows nothing about pnsmpc.
 
 from __future__ import annotations
 
+import math
+
 __all__ = [
     "ACTIVE_MULTIPLIER_TOL", "ACTIVE_SLACK_TOL", "CLARABEL_KTRATIO", "CLARABEL_MAX_ITER",
     "CLARABEL_TOL", "DEFAULT_QP_SOLVER", "INPUT_BOUND_TOL", "LAW_CACHE_SIZE", "MAX_LAW_TRIES", "PD_TOL",
@@ -17,6 +19,7 @@ __all__ = [
     "SOFT_VERIFIED_MAX_VARIABLES", "SOFT_WARM_SETS", "SOFT_WARM_SIMILARITY", "SPARSE_SOFT_MAX_VARIABLES",
     "SYMMETRY_ATOL", "SYMMETRY_RTOL",
     "TERMINAL_LEVEL_RTOL", "TIGHT_SLACK_TOL", "VERIFY_TOL",
+    "CONSTRAINT_VIOLATION_TOL", "THETA_MAX_PLAUSIBLE",
 ]
 
 # --------------------------------------------------------------------------- verification
@@ -120,3 +123,12 @@ POLISH_ITERATIONS = 20
 #: and multiplier is >= -SIGN_TOL (absolute)
 POLISH_ACCEPT_TOL = 1e-10
 SIGN_TOL = 1e-9
+
+# --------------------------------------------------------------------------- the harness
+#: a closed loop whose plant states or inputs exceed their bounds (|dtheta_i| <= theta_max_i,
+#: |u_i| <= u_max_i) by more than this (absolute) has violated a constraint: flagged in the
+#: sweep's status and counted by the Monte Carlo summary
+CONSTRAINT_VIOLATION_TOL = 1e-9
+#: a theta_max [rad] above this is stated as implausible before a run (degrees given by
+#: mistake?): the linear model's sin(dtheta) ~ dtheta is 10 % off at pi/4
+THETA_MAX_PLAUSIBLE = math.pi / 4

@@ -296,9 +296,37 @@ def test_event_runs_refuse_unsupported_arguments_before_any_step():
         simulate_closed_loop(pnp, ctrl, x0=np.zeros(20))
     assert info.value.field == "x0" and "expected 16 finite values" in str(info.value)
     with pytest.raises(NetworkError) as info:
-        simulate_closed_loop(pnp, ctrl, measurement_noise=np.zeros((150, 20)))
-    assert info.value.field == "events" and "measurement_noise" in str(info.value)
+        simulate_closed_loop(pnp, ctrl, S=np.zeros((20, 20)))
+    assert info.value.field == "events" and "found S" in str(info.value)
+    with pytest.raises(NetworkError) as info:
+        simulate_closed_loop(pnp, ctrl, plant_network=load_scenario(2))
+    assert info.value.field == "plant_network" and "events" in str(info.value)
     assert ctrl.k == 0
+
+
+def test_event_runs_take_a_mismatched_plant_and_measurement_noise():
+    import dataclasses
+
+    pnp = load_scenario("pnp")
+    plant = dataclasses.replace(pnp, name="pnp-plant", areas=tuple(dataclasses.replace(a, H=1.2 * a.H)
+                                                                    for a in pnp.areas))
+    noise = 1e-3 * np.random.default_rng(0).standard_normal((pnp.Tsim, pnp.n_states))
+    seen = []
+
+    class Recorder(Equilibrium):
+        def step(self, x, load):
+            seen.append(np.array(x))
+            return super().step(x, load)
+
+    nominal = simulate_closed_loop(pnp, Recorder(network_at(pnp, 0)), rebuild=Recorder)
+    seen.clear()
+    res = simulate_closed_loop(pnp, Recorder(network_at(pnp, 0)), rebuild=Recorder, plant_network=plant,
+                               measurement_noise=noise)
+    for k in (0, 49, 50, 120):  # before, at and after the events: the controller saw x + noise of the areas in
+        rows = np.flatnonzero(np.isfinite(res.x[k]))
+        np.testing.assert_array_equal(seen[k], res.x[k, rows] + noise[k, rows])
+    assert np.nanmax(np.abs(res.x - nominal.x)) > 1e-4  # the plant with 1.2 H ran
+    np.testing.assert_array_equal(np.isnan(res.x), np.isnan(nominal.x))
 
 
 class Equilibrium:

@@ -35,7 +35,8 @@ def test_generated_network_is_valid(M, topology):
         assert np.all((vals >= lo) & (vals <= hi)), key
     P = np.array([t.P for t in net.ties])
     assert np.all((P >= TIE_RANGE[0]) & (P <= TIE_RANGE[1]))
-    assert len(net.load_steps) == M
+    cells = [(s.time, s.area) for s in net.load_steps]
+    assert len(set(cells)) == len(cells) <= M  # one step per sample and area: the file reads back
     u_max = {a.id: a.u_max for a in net.areas}
     for s in net.load_steps:
         assert 0.05 <= abs(s.level) <= 0.4 * u_max[s.area] + 1e-4
@@ -92,3 +93,25 @@ def test_cli_writes_file(tmp_path):
     out = tmp_path / "s.toml"
     assert main(["6", "--topology", "grid", "--seed", "4", "--out", str(out)]) == 0
     assert read_network(out) == synthetic_network(6, "grid", seed=4)
+
+
+def _profile_of_every_draw(net, seed: int, draws: int) -> np.ndarray:
+    """The load profile of the generator's draws applied one after the other (the last one at a
+    sample and area wins), drawn again here from the documented stream."""
+    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(3)[2])
+    times = np.sort(rng.integers(5, net.Tsim // 2 + 1, size=draws))
+    where = rng.integers(0, net.n_areas, size=draws)
+    frac, sign = rng.uniform(0.0, 1.0, size=draws), rng.choice((-1.0, 1.0), size=draws)
+    profile = np.zeros((net.Tsim, net.n_areas))
+    for t, k, f, s in zip(times, where, frac, sign):
+        hi = min(0.25, 0.4 * net.areas[k].u_max)
+        profile[t:, k] = round(float(s * (0.05 + f * (hi - 0.05))), 4)
+    return profile
+
+
+def test_draws_at_one_sample_and_area_keep_the_later_level(tmp_path):
+    net = synthetic_network(50, "ring_chords", seed=3)  # 4 of its 50 draws repeat a (time, area)
+    assert len(net.load_steps) == 46
+    np.testing.assert_array_equal(net.load_profile(), _profile_of_every_draw(net, 3, 50))
+    write_network(net, tmp_path / "ring50.toml")
+    assert read_network(tmp_path / "ring50.toml") == net

@@ -14,7 +14,10 @@ study's mismatch ``F``, load range or noise level (runs pair up across studies t
    a count in ``[M, 2M]`` (the scenarios have 5, 8 and 6 steps for 4, 5 and 4 areas),
    then for each step a sample in ``[5, 40]`` (their first and last step times), an area,
    and a level ``L w`` with ``w ~ U[-1, 1]``; ``L`` defaults to the scenario's largest
-   ``|level|`` (0.28, 0.22, 0.2). Levels are absolute, as in the network files;
+   ``|level|`` (0.28, 0.22, 0.2). Levels are absolute, as in the network files; a step
+   drawn at the sample and area of a later one is dropped (the later level holds, as it
+   would: the load profile is that of every draw), so a network has one step per sample
+   and area;
 3. measurement noise ``sigma * N(0, 1)`` on every state at every sample (drawn only when
    ``sigma > 0``, after the rest, so it does not change the loads or the plant).
 """
@@ -106,8 +109,9 @@ def draw_run(network: Network, seed: int, scenario: int, run: int, *, mismatch: 
     areas = rng.integers(0, M, size=count)
     levels = load_max * rng.uniform(-1.0, 1.0, size=count)
     ids = network.area_ids
-    steps = tuple(LoadStep(time=int(t), area=ids[int(a)], level=float(v))
-                  for t, a, v in zip(times, areas, levels))
+    drawn = [LoadStep(time=int(t), area=ids[int(a)], level=float(v)) for t, a, v in zip(times, areas, levels)]
+    last = {(s.time, s.area): k for k, s in enumerate(drawn)}  # a later draw at the same (time, area) wins
+    steps = tuple(s for k, s in enumerate(drawn) if last[(s.time, s.area)] == k)
     x_noise = noise * rng.standard_normal((network.Tsim, network.n_states)) if noise > 0 else None
     return RunDraw(seed=int(seed), scenario=int(scenario), run=int(run), area_factors=area_factors,
                    tie_factors=tie_factors, load_steps=steps, noise=x_noise)

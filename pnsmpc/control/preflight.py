@@ -9,10 +9,14 @@ carries. :func:`check_network` refuses these in milliseconds with a
 lists the load steps beyond an area's ``u_max``: a legitimate overload experiment that
 still runs, stated up front.
 
-Memory estimates count the float64 arrays that are proportional to the problem size
-(the closed loop's trajectories; the condensed QP's Hessian, constraint rows,
-prediction blocks and one KKT matrix); they are estimates of the dominant terms, and the
-limit is half the machine's physical memory.
+Memory estimates (:func:`controller_memory`) count the dominant arrays of what a run
+allocates, from their shapes: the closed loop's trajectories, and the controller's, by
+formulation. The condensed centralized QP: its Hessian and rows, the QP plugin's copies, the
+build's Gram blocks and, for a terminal ellipsoid, the SOCP's dense rows and Clarabel's KKT
+factor; the sparse centralized QP: its KKT matrix, copies and LDL' factor, and the cache of
+KKT columns; the distributed controllers: each area's local QP, its affine laws and plugin.
+They are within a factor 2 of the measured peak RSS (``tests/test_memory.py`` measures three
+sizes of each in a child process). The limit is half the machine's physical memory.
 """
 
 from __future__ import annotations
@@ -20,15 +24,19 @@ from __future__ import annotations
 import math
 import os
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
 from pnsmpc.errors import NetworkError
+from pnsmpc.network.events import load_step_notes
 from pnsmpc.network.layout import STATES_PER_AREA
 from pnsmpc.network.network import Network
+from pnsmpc.settings import LAW_CACHE_SIZE, THETA_MAX_PLAUSIBLE
 
-__all__ = ["LOAD_LEVEL_MAX", "check_centralized", "check_network", "check_trajectories", "condensed_qp_bytes",
-           "memory_limit", "overload_notes", "trace_nonfinite", "trajectory_bytes"]
+__all__ = ["LOAD_LEVEL_MAX", "LOCAL_SHAPES", "MemoryEstimate", "check_memory", "check_network", "check_trajectories",
+           "controller_memory", "memory_limit", "network_notes", "overload_notes", "trace_nonfinite",
+           "trajectory_bytes"]
 
 LOAD_LEVEL_MAX = 1e6
 """Largest |load_step.level| [p.u.]: squared deviations over a run stay far from overflow."""
@@ -52,17 +60,6 @@ def trajectory_bytes(network: Network) -> int:
     """
     T, n, M = network.Tsim, network.n_states, network.n_areas
     return 8 * ((T + 1) * n + T * n + 3 * T * M + 3 * T)
-
-
-def condensed_qp_bytes(n_areas: int, N: int) -> int:
-    """Estimated memory of building the centralized condensed QP [bytes].
-
-    With nz = N M inputs: the Hessian and the Gram blocks (2 nz^2), the angle-bound rows
-    (2 (N-1) M x nz), one KKT matrix of the active-set map ((nz + M N)^2 at most, taken
-    as 2 nz^2), the prediction blocks ((N+1) n (n + M)), in float64.
-    """
-    n, nz = STATES_PER_AREA * n_areas, N * n_areas
-    return 8 * (4 * nz * nz + 2 * max(N - 1, 0) * n_areas * nz + (N + 1) * n * (n + n_areas))
 
 
 def _gib(value: float) -> str:
@@ -94,32 +91,191 @@ def check_trajectories(network: Network, limit: int | None = None) -> None:
                                    f"{said}), found {network.Tsim}")
 
 
-def check_centralized(network: Network, limit: int | None = None) -> None:
-    """Refuse a horizon whose condensed QP cannot be held in memory (field ``mpc.N``).
+F8, NNZ, CASADI_NNZ = 8, 12, 16
+"""Bytes per float64 entry, per nonzero of a scipy CSC/CSR matrix (value and int32 index) and
+per nonzero of a CasADi matrix (value and int64 index)."""
+
+CLARABEL_FACTOR = 12.0
+"""Clarabel's copies of P and A, its KKT matrix, equilibration and LDL' factor, in units of
+the nonzeros of P and A it is given (calibrated on the ellipsoid SOCP of the condensed QP,
+nz = 800, 1600, 2100)."""
+
+SPARSE_FILL = (2.7, 7.0)
+"""The LDL' factor of the sparse KKT matrix (qdldl, AMD ordering), nonzeros per stage: at
+most ``2.7 n^2`` (measured 2.66-2.72 n^2 with the dense A of ``D``, every size); with the
+neighbour-only A of ``Dss`` it grows with the horizon as ``7 N M max(1, ln sqrt(M))``
+(measured 6-8 for grids of 10-100 areas, N = 10-60) until it reaches that bound."""
+
+
+@dataclass(frozen=True)
+class MemoryEstimate:
+    """What building and running one controller allocates, by its dominant arrays [bytes].
+
+    Attributes
+    ----------
+    path : str
+        ``"condensed"`` (centralized, condensed QP), ``"sparse"`` (centralized, sparse
+        KKT) or ``"local"`` (one local QP per area, :mod:`pnsmpc.distributed`).
+    steady : dict of str to int
+        Arrays that live from the build on (the first step's solver instances included).
+    transient : dict of str to int
+        Arrays of one stage of the build, freed after it (the largest one counts).
+    growth : dict of str to int
+        What the controller's caches can add during the run, at most (cached affine laws,
+        cached KKT columns).
+    """
+
+    path: str
+    steady: dict[str, int]
+    transient: dict[str, int]
+    growth: dict[str, int]
+
+    @property
+    def build(self) -> int:
+        """Peak of the build and first step: the steady arrays plus the largest transient."""
+        return sum(self.steady.values()) + max(self.transient.values(), default=0)
+
+    @property
+    def total(self) -> int:
+        """Peak over a run: :attr:`build` plus :attr:`growth`."""
+        return self.build + sum(self.growth.values())
+
+
+def _condensed(M: int, N: int, ellipsoid: bool) -> MemoryEstimate:
+    """:class:`~pnsmpc.control.centralized.CentralizedMpc` on the condensed QP (:mod:`pnsmpc.mpc.condensed`)."""
+    n, nz = STATES_PER_AREA * M, N * M
+    ng, ne, nth = max(N - 1, 0) * M, 0 if ellipsoid else n, n + M  # angle rows k = 1..N-1
+    r = 2 * nz + 2 * ng  # one-sided rows
+    steady = {"Hessian H": F8 * nz * nz, "state-bound rows": F8 * ng * (nz + nth),
+              "gradient map F, prediction and terminal maps": F8 * nz * (nth + 2 * n),
+              "QP plugin's copies of H and the rows (casadi.conic)": CASADI_NNZ * nz * (nz + ng + ne)}
+    transient = {"Gram blocks and their sums (build)": F8 * 3 * nz * nz,
+                 "unconstrained law: KKT matrix and LU": F8 * 2 * (nz + ne) ** 2}
+    if ellipsoid:
+        nnz_a = 2 * nz + ng * nz // 2  # bounds, and the angle rows (each on the inputs before its step)
+        steady |= {"SOCP: dense one-sided rows and their stacked copy": F8 * 2 * r * nz,
+                   "SOCP: upper triangle of H and T'ST": F8 * 2 * nz * nz,
+                   "SOCP: Clarabel (sparse P and A, KKT matrix, factor)":
+                       int(CLARABEL_FACTOR * NNZ * (nz * nz // 2 + nnz_a))}
+    growth = {f"affine laws ({LAW_CACHE_SIZE} cached)": LAW_CACHE_SIZE * F8 * (2 * nz + ne + r) * (nth + 1)}
+    return MemoryEstimate("condensed", steady, transient, growth)
+
+
+def _sparse(network: Network, N: int, dense_A: bool, ellipsoid: bool) -> MemoryEstimate:
+    """:class:`~pnsmpc.control.sparse.SparseMpc` (``"schur"``): its KKT matrix and factor."""
+    M, n = network.n_areas, network.n_states
+    # D: dense A and B; Dss: each area's own 4 x 4 block and B_i, and 4 entries per neighbour's angle
+    nnz_AB = n * (n + M) if dense_A else sum(16 + 4 + 4 * len(network.neighbours(i)) for i in range(M))
+    nz = N * M + max(N - 1, 0) * n + (n if ellipsoid else 0)
+    n_kkt, nnz_C = nz + N * n, N * (nnz_AB + n)
+    nnz_K = nz + 2 * nnz_C + (n * n if ellipsoid else 0)
+    ceiling = SPARSE_FILL[0] * n * n * N
+    nnz_L = ceiling if dense_A else min(ceiling, SPARSE_FILL[1] * N * N * M * max(1.0, math.log(math.sqrt(M))))
+    columns = max(64, min(1024, 2**26 // max(n_kkt, 1)))
+    steady = {"KKT matrix (CSC, CSR, regularized copy, qdldl's copy)": 4 * NNZ * nnz_K,
+              "H, C and C' (CSR)": NNZ * (nz + 2 * nnz_C),
+              "LDL' factor": int(NNZ * nnz_L)}
+    transient = {"assembly (COO blocks, concatenation)": 2 * 3 * F8 * nnz_K}
+    bounded = N * M + max(N - 1, 0) * M  # inputs and angles: a column keeps its entries there too
+    growth = {f"cached KKT columns ({columns})": columns * F8 * (n_kkt + bounded)}
+    return MemoryEstimate("sparse", steady, transient, growth)
+
+
+LOCAL_SHAPES = {  # kind: (decision entries, parameter entries) of a local QP, N steps, area of degree d
+    "decentralized": lambda N, d: (N, 6),
+    "jacobi": lambda N, d: (N, 5 + d * N),
+    "admm": lambda N, d: (N + d * (N - 1), 5 + (d + 1) * (N - 1) + d + 1),
+    "pnp-dempc": lambda N, d: (N, 5),
+}
+"""The local QP of each area (:mod:`pnsmpc.distributed.local_qp`; pnp-dempc's tube QP): its
+decision ``y`` (the area's inputs; ADMM: and its copies of the neighbours' angles) and its
+parameter ``p`` (state and load; Jacobi: the neighbours' plans; ADMM: consensus targets and
+duals). Checked against the built controllers by ``tests/test_memory.py``."""
+
+
+def _local(network: Network, N: int, kind: str, zero: bool) -> MemoryEstimate:
+    """One :class:`~pnsmpc.distributed.local_qp.LocalSolver` per area."""
+    ne, r = (STATES_PER_AREA if zero else 0), 4 * N - 2
+    steady = transient = growth = 0
+    for i in range(network.n_areas):
+        ny, npar = LOCAL_SHAPES[kind](N, len(network.neighbours(i)))
+        law = F8 * (ny + ne + r) * (npar + 1)
+        steady += (F8 * (ny * ny + (ny + 4 * N + 2 * r) * (npar + ny)) + law
+                   + CASADI_NNZ * ny * (ny + r // 2 + ne))
+        transient = max(transient, F8 * 2 * (ny + ne) ** 2)
+        growth += (LAW_CACHE_SIZE - 1) * law
+    return MemoryEstimate("local", {"local QPs: data, rows, unconstrained law, QP plugin": steady},
+                          {"a local law's KKT matrix and LU": transient},
+                          {f"local affine laws ({LAW_CACHE_SIZE} per area)": growth})
+
+
+def controller_memory(network: Network, controller: str = "centralized", discretization: str = "D",
+                      mpc: str = "zero", N: int | None = None) -> MemoryEstimate | None:
+    """Estimate what building and running a controller of ``network`` allocates.
 
     Parameters
     ----------
     network : Network
-    limit : int, optional
-        Bytes; default :func:`memory_limit`.
+    controller : str
+        ``"centralized"`` or a distributed kind (a user's ``"module:factory"``: None, only
+        its author knows).
+    discretization : {"D", "Dss"}
+        The model (its sparsity sets the sparse formulation's factor).
+    mpc : {"full", "diag", "zero"}
+    N : int, optional
+        Horizon; default the network's ``mpc.N``.
+
+    Returns
+    -------
+    MemoryEstimate or None
+        By the dominant arrays' shapes (module docstring); None for another controller.
+    """
+    from pnsmpc.control.sparse import choose_formulation
+
+    N = network.mpc.N if N is None else int(N)
+    ellipsoid = mpc != "zero"
+    if controller == "centralized":
+        if choose_formulation(network.n_states, N, mpc) == "condensed":
+            return _condensed(network.n_areas, N, ellipsoid)
+        return _sparse(network, N, discretization == "D", ellipsoid)
+    if controller in LOCAL_SHAPES:
+        return _local(network, N, controller, not ellipsoid)
+    return None
+
+
+def check_memory(network: Network, controller: str = "centralized", discretization: str = "D",
+                 mpc: str = "zero", limit: int | None = None) -> MemoryEstimate | None:
+    """Refuse a horizon whose controller cannot be held in memory (field ``mpc.N``).
+
+    The trajectories (:func:`trajectory_bytes`) and the controller's peak over the run
+    (:attr:`MemoryEstimate.total` of :func:`controller_memory`) must fit in ``limit``
+    (default :func:`memory_limit`).
+
+    Returns
+    -------
+    MemoryEstimate or None
+        The estimate (None for a user's controller).
 
     Raises
     ------
     NetworkError
-        Naming ``mpc.N``, the largest horizon within the limit and the estimate.
+        Naming ``mpc.N``, the formulation, the largest horizon within the limit and the estimate.
     """
     limit, said = _limit(limit)
-    M, N = network.n_areas, network.mpc.N
-    need = condensed_qp_bytes(M, N)
-    if need > limit:
-        n_max = N
-        while n_max > 1 and condensed_qp_bytes(M, n_max) > limit:
-            n_max = max(1, int(n_max * math.sqrt(limit / condensed_qp_bytes(M, n_max))) - 1)
-        while condensed_qp_bytes(M, n_max + 1) <= limit:
-            n_max += 1
-        raise NetworkError("mpc.N", f"expected a horizon of at most {n_max} for the centralized "
-                                    f"condensed QP of {M} areas (it needs about {_gib(need)}, {said}), "
-                                    f"found {N}")
+    estimate = controller_memory(network, controller, discretization, mpc)
+    base = trajectory_bytes(network)
+    if estimate is None or base + estimate.total <= limit:
+        return estimate
+    N = network.mpc.N
+    lo, hi = 0, N  # the largest horizon within the limit, by bisection (the estimate grows with N)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        fits = base + controller_memory(network, controller, discretization, mpc, mid).total <= limit
+        lo, hi = (mid, hi) if fits else (lo, mid)
+    what = "the centralized controller" if controller == "centralized" else f"controller {controller!r}"
+    raise NetworkError("mpc.N", f"expected a horizon of at most {lo} for {what} ({estimate.path} formulation, "
+                                f"{discretization}, MPC{mpc}) of {network.n_areas} areas (it needs about "
+                                f"{_gib(base + estimate.total)}, {said}), found {N}")
 
 
 def _check_levels(network: Network) -> None:
@@ -231,15 +387,16 @@ def trace_nonfinite(network: Network) -> None:
                                f"is finite, the largest rate is {worst[0]} ({worst[1]:.3g} /s)")
 
 
-def check_network(network: Network, *, centralized: bool = True, limit: int | None = None) -> None:
+def check_network(network: Network, *, controller: str = "centralized", discretization: str = "D",
+                  mpc: str = "zero", limit: int | None = None) -> None:
     """Refuse what cannot run, before any work (one small expm per area: its own states, input,
     load and its neighbours' states).
 
     Parameters
     ----------
     network : Network
-    centralized : bool
-        Also check the centralized condensed QP's memory (:func:`check_centralized`).
+    controller, discretization, mpc
+        The controller to be built, whose memory is checked (:func:`check_memory`).
     limit : int, optional
         Memory limit in bytes; default :func:`memory_limit`.
 
@@ -250,8 +407,7 @@ def check_network(network: Network, *, centralized: bool = True, limit: int | No
         the limit and the value.
     """
     check_trajectories(network, limit)
-    if centralized:
-        check_centralized(network, limit)
+    check_memory(network, controller, discretization, mpc, limit)
     _check_levels(network)
     _check_areas(network)
 
@@ -270,4 +426,18 @@ def overload_notes(network: Network) -> list[str]:
             notes.append(f"load_step[{k}].level = {step.level:g} in area {step.area} exceeds "
                          f"area[{i + 1}].u_max = {u_max:g}: from sample {step.time} on the load cannot be "
                          "balanced (steps 'infeasible_load', soft re-solve)")
+    return notes
+
+
+def network_notes(network: Network) -> list[str]:
+    """Everything that runs but may not be what was meant, one line each naming the field:
+    overloads (:func:`overload_notes`), load steps of areas out of the network at their time
+    (:func:`pnsmpc.network.events.load_step_notes`) and a ``theta_max`` above
+    :data:`pnsmpc.settings.THETA_MAX_PLAUSIBLE` rad (degrees given by mistake?)."""
+    notes = overload_notes(network) + load_step_notes(network)
+    for k, area in enumerate(network.areas, start=1):
+        if area.theta_max > THETA_MAX_PLAUSIBLE:
+            notes.append(f"area[{k}].theta_max = {area.theta_max:g} rad is above the plausible range "
+                         f"(0, {THETA_MAX_PLAUSIBLE:.3g}] rad of the linear model (the benchmark's is 0.1 rad; "
+                         f"{area.theta_max:g} degrees would be {math.radians(area.theta_max):.3g} rad)")
     return notes

@@ -7,6 +7,7 @@ decentralized controllers, and a user's own, all implement this one protocol.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -26,7 +27,31 @@ STATUSES: tuple[str, ...] = get_args(StepStatus)
 """The step statuses, in order of :data:`StepStatus`."""
 
 
-@dataclass
+def equal_values(a: object, b: object) -> bool:
+    """Whether two values are equal, element by element where they hold arrays.
+
+    Arrays are equal when they have the same shape and values (NaN equal to NaN); dicts,
+    lists, tuples and dataclasses (their fields with ``compare=True``) are compared item by
+    item; anything else with ``==``. This is the equality of :class:`ControlStep` and of
+    :class:`pnsmpc.sim.results.SimulationResult`, whose fields hold arrays.
+    """
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        x, y = np.asarray(a), np.asarray(b)
+        numeric = x.dtype.kind in "biufc" and y.dtype.kind in "biufc"
+        return x.shape == y.shape and bool(np.array_equal(x, y, equal_nan=numeric))
+    if dataclasses.is_dataclass(a) and not isinstance(a, type):
+        return type(a) is type(b) and all(equal_values(getattr(a, f.name), getattr(b, f.name))
+                                          for f in dataclasses.fields(a) if f.compare)
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(equal_values(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return type(a) is type(b) and len(a) == len(b) and all(equal_values(x, y) for x, y in zip(a, b))
+    if isinstance(a, float) and isinstance(b, float) and a != a and b != b:
+        return True  # NaN equals NaN, as in the arrays
+    return bool(a == b)
+
+
+@dataclass(eq=False)
 class ControlStep:
     """One sample of a controller.
 
@@ -71,6 +96,10 @@ class ControlStep:
     def x_plan(self) -> np.ndarray | None:
         """The predicted states x(0..N), computed once on first access (see the class docstring)."""
         return None if self.predict_states is None else self.predict_states()
+
+    def __eq__(self, other: object) -> bool:
+        """Equal fields, arrays element by element (:func:`equal_values`; ``predict_states`` aside)."""
+        return equal_values(self, other) if isinstance(other, ControlStep) else NotImplemented
 
 
 class Controller(Protocol):

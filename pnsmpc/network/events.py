@@ -17,9 +17,11 @@ present, in state order, and every tie that ever exists):
   with the new network. A plugged-in area starts from ``x_i(t) = 0``; an unplugged area's
   states are dropped (recorded as NaN from ``t`` on).
 * A tie is active when both its areas are in the network.
-* Events are processed in time order; events at the same sample in file order.
+* Events are processed in time order; events at the same sample in file order (at most
+  one event per area and sample).
 * A load step of an area that is out at its time is kept (the level holds once the area is
-  in); loads of absent areas are ignored by the plant and recorded as NaN.
+  in) and stated (:func:`load_step_notes`); loads of absent areas are ignored by the plant
+  and recorded as NaN.
 * An event after which an area has no path to the others is allowed; it is stated in
   :func:`event_notes` (and in the closed loop's event record, ``note``).
 
@@ -41,8 +43,8 @@ from pnsmpc.network.layout import STATES_PER_AREA
 if TYPE_CHECKING:
     from pnsmpc.network.network import Network
 
-__all__ = ["ACTIONS", "Event", "active_areas", "event_notes", "network_at", "presence", "restrict",
-           "segments", "state_indices", "validate_events"]
+__all__ = ["ACTIONS", "Event", "active_areas", "event_notes", "load_step_notes", "network_at", "presence",
+           "restrict", "segments", "state_indices", "validate_events"]
 
 ACTIONS = ("plug_in", "unplug")
 
@@ -75,10 +77,12 @@ def validate_events(network: Network) -> None:
     Raises
     ------
     NetworkError
-        For a time outside ``0 < time < Tsim``, an unknown action or area id, a plug-in of
-        an area already in, an unplug of an area that is out, or an unplug of the last area.
+        For a time outside ``0 < time < Tsim``, an unknown action or area id, two events of
+        one area at the same sample, a plug-in of an area already in, an unplug of an area
+        that is out, or an unplug of the last area.
     """
     ids = set(network.area_ids)
+    at: dict[tuple[int, int], int] = {}
     for k, e in enumerate(network.events, start=1):
         if isinstance(e.time, bool) or not isinstance(e.time, (int, np.integer)) or not 0 < e.time < network.Tsim:
             raise NetworkError(f"event[{k}].time", f"expected an integer sample with 0 < time < Tsim={network.Tsim}, "
@@ -87,6 +91,11 @@ def validate_events(network: Network) -> None:
             raise NetworkError(f"event[{k}].action", f"expected one of {', '.join(ACTIONS)}, found {e.action!r}")
         if e.area not in ids:
             raise NetworkError(f"event[{k}].area", f"expected the id of an existing area, found unknown id {e.area!r}")
+        first = at.setdefault((e.time, e.area), k)
+        if first != k:
+            raise NetworkError(f"event[{k}]", f"expected at most one event per area and sample, found a "
+                               f"{e.action} of area {e.area} at t={e.time} after the "
+                               f"{network.events[first - 1].action} of event[{first}]")
     position = {id(e): k for k, e in enumerate(network.events, start=1)}
     active = set(initial_areas(network))
     for e in ordered_events(network):
@@ -171,6 +180,25 @@ def event_notes(network: Network) -> list[str]:
         if len(parts) > 1:
             notes.append(f"after the {e.action} of area {e.area} at t={e.time} the network splits into "
                          f"{len(parts)} parts: " + ", ".join(str(list(p)) for p in parts))
+    return notes
+
+
+def load_step_notes(network: Network) -> list[str]:
+    """One sentence per load step of an area that is out of the network at its time (allowed:
+    the level holds from when the area is in, if it ever is again), naming ``load_step[k]``."""
+    if not network.events:
+        return []
+    mask = presence(network)
+    notes = []
+    for k, step in enumerate(network.load_steps, start=1):
+        col = network.area_index(step.area)
+        if mask[step.time, col]:
+            continue
+        later = np.flatnonzero(mask[step.time:, col])
+        when = f"it is in from t={step.time + int(later[0])}, when the level applies" if later.size \
+            else "it is never in again: the level never applies"
+        notes.append(f"load_step[{k}] of area {step.area} at time {step.time}: the area is out of the "
+                     f"network then ({when})")
     return notes
 
 

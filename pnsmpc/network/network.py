@@ -210,6 +210,7 @@ def validate_network(net: Network) -> None:
             raise NetworkError(f"tie[{k}].between", f"expected at most one tie per pair, found a second tie between areas {sorted(pair)}")
         pairs.add(pair)
         _check_positive(t.P, f"tie[{k}].P")
+    steps: dict[tuple[int, int], int] = {}
     for k, s in enumerate(net.load_steps, start=1):
         if not 0 <= s.time < net.Tsim:
             raise NetworkError(f"load_step[{k}].time", f"expected an integer sample in [0, Tsim={net.Tsim}), found {s.time}")
@@ -217,6 +218,10 @@ def validate_network(net: Network) -> None:
             raise NetworkError(f"load_step[{k}].area", f"expected the id of an existing area, found unknown id {s.area}")
         if not math.isfinite(s.level):
             raise NetworkError(f"load_step[{k}].level", f"expected a finite number, found {s.level!r}")
+        first = steps.setdefault((s.time, s.area), k)
+        if first != k:
+            raise NetworkError(f"load_step[{k}]", f"expected one load step per sample and area, found a second "
+                               f"step of area {s.area} at time {s.time} (load_step[{first}] is the first)")
     if net.mpc.N < 1:
         raise NetworkError("mpc.N", f"expected an integer >= 1, found {net.mpc.N}")
     if len(net.mpc.Q) != STATES_PER_AREA or any(not (q >= 0 and math.isfinite(q)) for q in net.mpc.Q):

@@ -135,9 +135,11 @@ def synthetic_network(
     Tsim : int
         Simulation length in samples, >= 10. Load steps happen in ``[5, Tsim // 2]``.
     n_load_steps : int, optional
-        Number of random load steps (default ``M``), >= 0. Each sets the absolute load
+        Number of random load steps drawn (default ``M``), >= 0. Each sets the absolute load
         level of a random area to a random value of random sign with magnitude in
-        ``[LOAD_MIN, min(LOAD_MAX, LOAD_FRACTION * u_max)]``.
+        ``[LOAD_MIN, min(LOAD_MAX, LOAD_FRACTION * u_max)]``. A draw at the sample and area
+        of a later one is dropped (the later level is the one that holds), so the network
+        has at most one step per sample and area.
     N : int
         MPC horizon stored in the network's settings (weights are the benchmark's).
     name : str, optional
@@ -177,7 +179,7 @@ def synthetic_network(
     P = rng_topo.uniform(*TIE_RANGE, size=len(edges))
     ties = tuple(TieLine(between=(i + 1, j + 1), P=float(p)) for (i, j), p in zip(edges, P))
 
-    steps = []
+    steps: dict[tuple[int, int], LoadStep] = {}  # a later draw at the same (time, area) replaces the earlier
     if n_load_steps:
         times = np.sort(rng_load.integers(5, Tsim // 2 + 1, size=n_load_steps))
         where = rng_load.integers(0, M, size=n_load_steps)
@@ -186,10 +188,10 @@ def synthetic_network(
         for t, k, f, s in zip(times, where, frac, sign):
             hi = min(LOAD_MAX, LOAD_FRACTION * areas[k].u_max)
             level = s * (LOAD_MIN + f * (hi - LOAD_MIN))
-            steps.append(LoadStep(time=int(t), area=int(k) + 1, level=round(float(level), 4)))
+            steps[(int(t), int(k) + 1)] = LoadStep(time=int(t), area=int(k) + 1, level=round(float(level), 4))
     return Network(
         name=name or f"synthetic_{topology}_M{M}_s{seed}",
-        areas=areas, ties=ties, load_steps=tuple(steps), Ts=1.0, Tsim=Tsim,
+        areas=areas, ties=ties, load_steps=tuple(steps.values()), Ts=1.0, Tsim=Tsim,
         mpc=MpcSettings(N=N))
 
 

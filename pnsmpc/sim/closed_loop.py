@@ -68,8 +68,8 @@ def simulate_closed_loop(
         Called with the step index after each step (progress display).
     plant_network : Network, optional
         The plant actually simulated, when it differs from the model (robustness studies):
-        same area ids, tie pairs and ``Ts`` as ``network``, other parameters (H, R, D, Tt,
-        Tg, P_ij) free. The loads, weights and bounds stay ``network``'s; the result's
+        same area ids, tie pairs, events and ``Ts`` as ``network``, other parameters (H, R,
+        D, Tt, Tg, P_ij) free. The loads, weights and bounds stay ``network``'s; the result's
         ``Ac, Bc, Lc`` and Phi's tie coefficients are the plant's. Default: ``network``.
     measurement_noise : ndarray, shape (Tsim, n), optional
         Added to ``x(k)`` before the controller sees it (the plant and the indexes use the
@@ -78,8 +78,9 @@ def simulate_closed_loop(
         Networks with events only (:mod:`pnsmpc.sim.events_loop`, which runs them): how a
         controller without ``handle_event`` is rebuilt for the network after an event
         (default: ``make_controller`` with the controller's spec). ``controller`` is then
-        built for ``network_at(network, 0)``; ``model``, ``S``, ``plant_network`` and
-        ``measurement_noise`` are not supported with events.
+        the one of ``network_at(network, 0)`` (what :func:`pnsmpc.make_controller` builds
+        for a network with events); ``model``, ``S`` and a plant object are not supported
+        with events.
 
     Returns
     -------
@@ -94,21 +95,22 @@ def simulate_closed_loop(
     ------
     ControllerConfigError
         If the controller's spec differs from the network's ``[mpc]`` (horizon ``N``, ``Q``,
-        ``R``) or from the ``model``/``S`` passed.
+        ``R``), from its size (with events: of the areas in at t = 0) or from the
+        ``model``/``S`` passed.
     NetworkError
         If ``plant_network`` has other areas, ties or ``Ts`` than ``network``, or
         ``measurement_noise`` has the wrong shape or non-finite values; before the first
         step, if the trajectories of ``Tsim`` samples would not fit in memory (``Tsim``).
     """
     check_trajectories(network)  # refuse a run whose trajectories cannot be held, before any step
+    plant_net = _check_plant(network, plant_network, measurement_noise)
     if network.events:
-        return _with_events(network, controller, rebuild, label, plant, x0, on_step,
-                            (model, S, plant_network, measurement_noise))
+        return _with_events(network, controller, rebuild, label, plant, x0, on_step, plant_net,
+                            measurement_noise, (model, S))
     spec = getattr(controller, "spec", None)
     if spec is not None:
         model, S = _from_spec(network, spec, model, S)
         label = label or spec.label
-    plant_net = _check_plant(network, plant_network, measurement_noise)
     cont: ContinuousModel = continuous_model(plant_net)
     sim = _plant(plant, cont, network, x0)
     T, n, M = network.Tsim, network.n_states, network.n_areas
@@ -171,16 +173,24 @@ def _plant(plant: str | Plant, cont: ContinuousModel, network: Network, x0: np.n
     return plant
 
 
-def _with_events(network, controller, rebuild, label, plant, x0, on_step, unsupported) -> SimulationResult:
-    """A network with events: :func:`pnsmpc.sim.events_loop.simulate_with_events`."""
+def _with_events(network, controller, rebuild, label, plant, x0, on_step, plant_net, noise,
+                 unsupported) -> SimulationResult:
+    """A network with events: :func:`pnsmpc.sim.events_loop.simulate_with_events`, after the
+    controller's spec is checked against the network at t = 0."""
+    from pnsmpc.network.events import network_at
     from pnsmpc.sim.events_loop import simulate_with_events
 
-    names = [n for n, v in zip(("model", "S", "plant_network", "measurement_noise"), unsupported) if v is not None]
+    names = [n for n, v in zip(("model", "S"), unsupported) if v is not None]
+    if not isinstance(plant, str):
+        names.append("a plant object")
     if names:
-        raise NetworkError("events", f"expected none of model=, S=, plant_network=, measurement_noise= with a network "
-                           f"with events ({network.name!r}), found {', '.join(names)}")
+        raise NetworkError("events", f"expected none of model=, S=, a plant object with a network with events "
+                           f"({network.name!r}), found {', '.join(names)}")
+    spec = getattr(controller, "spec", None)
+    if spec is not None:
+        _from_spec(network_at(network, 0), spec, None, None)
     return simulate_with_events(network, controller, rebuild=rebuild, label=label, plant=plant, x0=x0,
-                                on_step=on_step)
+                                on_step=on_step, plant_network=plant_net, measurement_noise=noise)
 
 
 def _check_plant(network: Network, plant: Network | None, noise: np.ndarray | None) -> Network:
@@ -194,10 +204,11 @@ def _check_plant(network: Network, plant: Network | None, noise: np.ndarray | No
         return network
     pairs = [frozenset(t.between) for t in plant.ties]
     if plant.area_ids != network.area_ids or pairs != [frozenset(t.between) for t in network.ties] \
-            or plant.Ts != network.Ts:
-        raise NetworkError("plant_network", f"expected the areas {list(network.area_ids)}, ties and "
+            or plant.Ts != network.Ts or plant.events != network.events:
+        raise NetworkError("plant_network", f"expected the areas {list(network.area_ids)}, ties, events and "
                            f"Ts = {network.Ts} of network {network.name!r}, found areas "
-                           f"{list(plant.area_ids)}, {len(plant.ties)} ties, Ts = {plant.Ts}")
+                           f"{list(plant.area_ids)}, {len(plant.ties)} ties, {len(plant.events)} events, "
+                           f"Ts = {plant.Ts}")
     return plant
 
 
@@ -224,7 +235,8 @@ def _from_spec(network: Network, spec: ControllerSpec, model: DiscreteModel | No
         diffs.append(f"R = {spec.R}, the network's mpc.R = {mpc.R}")
     if spec.model is not None and spec.model.B.shape != (network.n_states, network.n_areas):
         diffs.append(f"model B has shape {spec.model.B.shape} but the network has "
-                     f"{network.n_states} states and {network.n_areas} areas")
+                     f"{network.n_states} states and {network.n_areas} areas (build the controller with "
+                     f"pnsmpc.make_controller(network, ...), which takes a network with events at t = 0)")
     if model is not None and not _same_model(model, spec.model):
         diffs.append("model= differs from the controller's spec.model (omit model=)")
     if S is not None and (spec.S is None or not np.array_equal(_dense(S), _dense(spec.S))):

@@ -18,8 +18,9 @@ On each event the controller is told before the step at its time:
 
 An ``unplug`` always happens (the area is physically gone); ``accepted = False`` then says
 that the controller could not re-certify the remaining areas. Each event is recorded:
-``{time, action, area, accepted, reason, redesigned, design_time, note}`` (``note``: the
-network split into parts, or why the event was skipped). Result layout: :mod:`pnsmpc.sim.results`.
+``{time, action, area, accepted, reason, redesigned, design_time, note, rebuilt}``
+(``note``: the network split into parts, or why the event was skipped; ``rebuilt``: the
+controller had no ``handle_event`` and was rebuilt whole by ``rebuild``). Result layout: :mod:`pnsmpc.sim.results`.
 """
 
 from __future__ import annotations
@@ -72,10 +73,11 @@ def default_rebuild(controller: Controller) -> Callable[[Network], Controller]:
     return rebuild
 
 
-def _record(event: Event, accepted: bool, reason: str, redesigned, design_time: float, note: str = "") -> dict:
+def _record(event: Event, accepted: bool, reason: str, redesigned, design_time: float, note: str = "",
+            rebuilt: bool = False) -> dict:
     return {"time": int(event.time), "action": event.action, "area": int(event.area), "accepted": bool(accepted),
             "reason": str(reason), "redesigned": sorted(int(a) for a in redesigned),
-            "design_time": float(design_time), "note": note}
+            "design_time": float(design_time), "note": note, "rebuilt": bool(rebuilt)}
 
 
 def _notes(network: Network, ids: tuple[int, ...]) -> str:
@@ -100,10 +102,11 @@ def _handle(controller: Any, event: Event, after: Network,
     except (PnsmpcError, LmiError) as exc:  # a failed design: recorded as the event's reason
         reason = f"rebuild failed ({type(exc).__name__}: {exc})"
         if event.action == "plug_in":
-            return controller, _record(event, False, reason, (), time.perf_counter() - start)
-        return HoldController(after, reason), _record(event, False, reason, (), time.perf_counter() - start)
+            return controller, _record(event, False, reason, (), time.perf_counter() - start, rebuilt=True)
+        return HoldController(after, reason), _record(event, False, reason, (), time.perf_counter() - start,
+                                                      rebuilt=True)
     return new, _record(event, True, "controller rebuilt for the new network (every area redesigned)",
-                        after.area_ids, time.perf_counter() - start)
+                        after.area_ids, time.perf_counter() - start, rebuilt=True)
 
 
 def _apply(network: Network, ids: tuple[int, ...], event: Event, controller: Any,
@@ -132,6 +135,8 @@ def simulate_with_events(
     plant: str = "exact",
     x0: np.ndarray | None = None,
     on_step: Callable[[int], None] | None = None,
+    plant_network: Network | None = None,
+    measurement_noise: np.ndarray | None = None,
 ) -> SimulationResult:
     """Closed loop of a network with events (module docstring).
 
@@ -148,13 +153,18 @@ def simulate_with_events(
         As in :func:`pnsmpc.simulate_closed_loop`.
     x0 : ndarray, optional
         Initial state of the areas in at t = 0 (zero by default).
+    plant_network, measurement_noise
+        As in :func:`pnsmpc.simulate_closed_loop` (checked there): the plant's parameters
+        (same areas, ties and events) and the noise added to the full state, of which the
+        controller sees the entries of the areas in.
 
     Returns
     -------
     SimulationResult
         Full-size arrays (NaN for absent areas), ``present``, ``area_ids`` and ``events``.
     """
-    sim = EventPlant(network, plant)
+    plant_net = network if plant_network is None else plant_network
+    sim = EventPlant(plant_net, plant)
     if rebuild is None and not callable(getattr(controller, "handle_event", None)):
         rebuild = default_rebuild(controller)
     spec = getattr(controller, "spec", None)
@@ -175,8 +185,9 @@ def simulate_with_events(
         if k == T:
             break
         rows = state_indices(network, ids)
+        seen = x[k, rows] if measurement_noise is None else x[k, rows] + measurement_noise[k, rows]
         start = time.perf_counter()
-        step = checked_step(controller, x[k, rows], loads[k, cols], k, network.u_max[cols], ids)
+        step = checked_step(controller, seen, loads[k, cols], k, network.u_max[cols], ids)
         if isinstance(step, StepFailure):
             failure = step
             break
@@ -190,7 +201,7 @@ def simulate_with_events(
             on_step(k)
     return _result(network, x, u, loads, present, records, status, path, solve_time,
                    label or (spec.label if spec is not None else ""), spec,
-                   StepCommunication.from_extras(extras, M), failure, sim.kind)
+                   StepCommunication.from_extras(extras, M), failure, sim.kind, plant_net)
 
 
 def _events_at(k: int, pending: list[Event], network: Network, ids: tuple[int, ...], controller: Any,
@@ -225,7 +236,8 @@ def _full_extras(extras: dict, cols: list[int], M: int) -> dict:
 
 
 def _result(network: Network, x, u, loads, present, records, status, path, solve_time, label, spec,
-            communication: StepCommunication | None, failure: StepFailure | None, plant: str) -> SimulationResult:
+            communication: StepCommunication | None, failure: StepFailure | None, plant: str,
+            plant_net: Network) -> SimulationResult:
     T = network.Tsim
     Ex, Eu = network.equilibrium_maps()
     load = np.where(present[:T], loads, np.nan)
@@ -237,7 +249,7 @@ def _result(network: Network, x, u, loads, present, records, status, path, solve
         name=network.name, scheme=spec.model.scheme if spec is not None else "", controller=label,
         x=x, u=u, load=load, xO=xO, uO=uO,
         eta=eta_index_present(x, u, xO, uO, Q, R, present) if failure is None else math.nan,
-        phi=phi_index_present(theta, network.tie_indices(), network.Ts, T, present) if failure is None else math.nan,
+        phi=phi_index_present(theta, plant_net.tie_indices(), network.Ts, T, present) if failure is None else math.nan,
         status=status, path=path, solve_time=solve_time, Ts=network.Ts, N=network.mpc.N,
         setup={"Q": Q, "R": R}, present=present, area_ids=network.area_ids, events=records,
         communication=communication, plant=plant, failure=failure)

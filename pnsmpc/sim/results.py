@@ -10,7 +10,7 @@ A run with events (:mod:`pnsmpc.network.events`) keeps full-size arrays over eve
 that is ever present (state order of the network file): ``x``, ``u``, ``load``, ``xO``, ``uO``
 are NaN where an area is out. ``present`` (``(Tsim + 1, M)`` booleans, row k: the areas in
 at sample k), ``areaIds`` and ``events`` (one struct per event: ``time``, ``action``,
-``area``, ``accepted``, ``reason``, ``redesigned``, ``design_time``, ``note``) are added to
+``area``, ``accepted``, ``reason``, ``redesigned``, ``design_time``, ``note``, ``rebuilt``) are added to
 the file; the model matrices ``Ac ... D`` and ``S`` are then omitted (they change during
 the run), ``Q`` and ``R`` are the full-size weights.
 """
@@ -24,14 +24,17 @@ from typing import Any
 import numpy as np
 import scipy.io as sio
 
+from pnsmpc.control.protocol import equal_values
 from pnsmpc.errors import ResultFileError
 from pnsmpc.io.atomic import atomic_path
 from pnsmpc.sim.checks import StepFailure
 
+__all__ = ["SETUP_NAMES", "SimulationResult", "StepCommunication", "load_mat", "result_to_mat_dict", "save_mat"]
+
 SETUP_NAMES = ("Ac", "Bc", "Lc", "Cc", "Dc", "A", "B", "L", "C", "D", "Q", "R", "S")
 
 
-@dataclass
+@dataclass(eq=False)
 class SimulationResult:
     """One closed-loop experiment.
 
@@ -74,7 +77,7 @@ class SimulationResult:
         Runs with events: the ids of the columns of ``u`` (every area ever present).
     events : list of dict
         Runs with events: ``{time, action, area, accepted, reason, redesigned, design_time,
-        note}`` per event, in processing order.
+        note, rebuilt}`` per event, in processing order.
     plant : str
         The plant that ran (``"exact"``, ``"cvodes"``, ... or a plant object's ``name``).
     failure : StepFailure or None
@@ -107,6 +110,11 @@ class SimulationResult:
     plant: str = "exact"
     failure: StepFailure | None = None
 
+    def __eq__(self, other: object) -> bool:
+        """Equal fields, arrays element by element, NaN equal to NaN
+        (:func:`pnsmpc.control.protocol.equal_values`)."""
+        return equal_values(self, other) if isinstance(other, SimulationResult) else NotImplemented
+
     @property
     def Tsim(self) -> int:
         return self.u.shape[0]
@@ -122,7 +130,7 @@ class SimulationResult:
         return self.complete and all(s == "optimal" for s in self.status)
 
 
-@dataclass
+@dataclass(eq=False)
 class StepCommunication:
     """Per-step records of a distributed controller (its ``ControlStep.extras``).
 
@@ -143,6 +151,9 @@ class StepCommunication:
     floats: np.ndarray
     area_times: np.ndarray
     stop: list[str]
+
+    def __eq__(self, other: object) -> bool:
+        return equal_values(self, other) if isinstance(other, StepCommunication) else NotImplemented
 
     @classmethod
     def from_extras(cls, extras: list[dict[str, Any]], M: int) -> StepCommunication | None:
@@ -202,14 +213,14 @@ def result_to_mat_dict(result: SimulationResult) -> dict[str, Any]:
 
 def _events_struct(events: list[dict[str, Any]]) -> np.ndarray:
     """The event records as a MATLAB struct array (``redesigned`` a row of area ids)."""
-    keys = ("time", "action", "area", "accepted", "reason", "redesigned", "design_time", "note")
+    keys = ("time", "action", "area", "accepted", "reason", "redesigned", "design_time", "note", "rebuilt")
     out = np.zeros((1, len(events)), dtype=[(k, object) for k in keys])
     for n, e in enumerate(events):
         for k in keys:
             value = e.get(k, "")
             if k == "redesigned":
                 value = np.array(value, dtype=float).reshape(1, -1)
-            elif k == "accepted":
+            elif k in ("accepted", "rebuilt"):
                 value = bool(value)
             elif value is None:
                 value = ""
@@ -285,8 +296,28 @@ def load_mat(path: str | os.PathLike) -> SimulationResult:
         Ts=float(_get(data, "Ts", p)[0, 0]), N=int(_get(data, "N", p)[0, 0]),
         setup={name: np.asarray(data[name], dtype=float) for name in SETUP_NAMES if name in data},
         plant=_text(data, "plant") or "exact", failure=_failure(data),
+        communication=_communication(data, p, u.shape[1]),
         **_event_fields(data, p, T, u.shape[1]),
     )
+
+
+def _communication(data: dict, path: str, M: int) -> StepCommunication | None:
+    """The distributed controller's per-step records (None when the file has none)."""
+    if "iterations" not in data:
+        return None
+    steps = np.asarray(data["iterations"]).size
+
+    def rows(name: str, dtype) -> np.ndarray:
+        value = np.asarray(_get(data, name, path), dtype=float)
+        if value.size != steps * M:
+            raise ResultFileError(f"{path}: {name} has shape {value.shape} but should be {(steps, M)}")
+        return value.reshape(steps, M).astype(dtype)
+
+    return StepCommunication(
+        iterations=np.asarray(data["iterations"], dtype=float).ravel().astype(int),
+        rounds=np.asarray(_get(data, "rounds", path), dtype=float).ravel().astype(int),
+        messages=rows("messages", int), floats=rows("floats", int), area_times=rows("areaTimes", float),
+        stop=_strings(data, "stop", steps))
 
 
 def _failure(data: dict) -> StepFailure | None:
@@ -320,7 +351,7 @@ def _event_fields(data: dict, path: str, T: int, M: int) -> dict[str, Any]:
                 rec[k] = [int(a) for a in value]
             elif k in ("action", "reason", "note"):
                 rec[k] = str(value[0]) if value.size else ""
-            elif k == "accepted":
+            elif k in ("accepted", "rebuilt"):
                 rec[k] = bool(value[0])
             else:
                 rec[k] = value[0].item() if value.size else None
