@@ -76,7 +76,7 @@ def samples(label: str, total: int, *, enabled: bool = True) -> Iterator[Callabl
         yield None
         return
     bar = tqdm(total=total, desc=label, unit="sample", delay=DELAY, file=sys.stderr, leave=False,
-               dynamic_ncols=True, mininterval=0.5)
+               dynamic_ncols=True, mininterval=0.1)
     try:
         yield lambda k: bar.update(k + 1 - bar.n)
     finally:

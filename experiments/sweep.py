@@ -244,7 +244,7 @@ def _controllers(names: Sequence[str], discs: list[str],
                            f"(a distributed controller runs on the {', '.join(LOCAL_DISCRETIZATIONS)} partition)")
         if len(ok_mpcs) < len(mpcs):
             skipped.append(f"--controller {name}: skipped {', '.join(f'MPC{m}' for m in mpcs if m not in ok_mpcs)} "
-                           f"(it supports {', '.join(f'MPC{m}' for m in supported)})")
+                           f"(it supports {', '.join(f'MPC{m}' for m in MPC_NAMES if m in supported)})")
         out.append((name, [(d, m) for d in ok_discs for m in ok_mpcs]))
     if not any(combos for _, combos in out):
         raise UsageError("nothing to run: " + "; ".join(skipped))

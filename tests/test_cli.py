@@ -37,7 +37,7 @@ def run(args: list[str], capsys) -> tuple[int, str, str]:
 
 
 def specs_of(args: list[str]) -> list[str]:
-    specs, _ = sweep.resolve(sweep.build_parser().parse_args(args))
+    specs, _, _ = sweep.resolve(sweep.build_parser().parse_args(args))
     return [f"{s.key}@{s.controller}" for s in specs]
 
 
@@ -69,36 +69,46 @@ def test_help_states_the_exit_codes_and_version_exists(capsys):
     assert rc == 0 and out.strip() == f"python -m experiments.sweep (pnsmpc {__version__})"
 
 
-def _capped() -> None:
-    """A child process limited to 4 GiB of address space: a regression fails, it cannot swamp the machine."""
-    import resource
-
-    resource.setrlimit(resource.RLIMIT_AS, (4 << 30, 4 << 30))
-
-
-def run_capped(args: list[str]) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "experiments.sweep"] + args, cwd=ROOT, capture_output=True,
-                          text=True, timeout=120, preexec_fn=_capped)
-
-
-@pytest.mark.parametrize("changes, field, limit", [
+REFUSALS = [  # the values of the issue: (changes, field, what the message says)
     ({"Tsim": 1000000000}, "Tsim", "expected at most"),
     ({"N": 100000}, "mpc.N", "expected a horizon of at most"),
     ({"R": 1e-12}, "area[2].R", "not finite"),
     ({"H": 1e-300}, "area[2].H", "not finite"),
     ({"level": 1e308}, "load_step[2].level", "expected |level| <= 1e+06"),
-])
-def test_unrunnable_network_refused_before_work(changes, field, limit, tmp_path):
-    # the values of the issue; in a capped child process, as a regression would try to allocate them
-    path = net_file(tmp_path, **changes)
-    out = tmp_path / "out"
-    proc = run_capped(["--network", str(path), "--out", str(out)])
-    assert proc.returncode == 2 and proc.stdout == ""
-    lines = proc.stderr.splitlines()
-    assert len(lines) == 1 and "Traceback" not in proc.stderr
-    assert lines[0].startswith(f"python -m experiments.sweep: error: {path}: {field}: ")
-    assert limit in lines[0] and "found" in lines[0]
-    assert not out.exists()
+]
+
+_CAPPED_SWEEPS = """
+import contextlib, io, json, resource, sys
+resource.setrlimit(resource.RLIMIT_AS, (4 << 30, 4 << 30))
+from experiments import sweep
+out = []
+for args in json.loads(sys.argv[1]):
+    err, std = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(std):
+        rc = sweep.main(args)
+    out.append([rc, std.getvalue(), err.getvalue()])
+print(json.dumps(out))
+"""
+
+
+def test_unrunnable_network_refused_before_work(tmp_path):
+    # in one child process limited to 4 GiB of address space, as a regression would try to allocate them:
+    # it fails there, it cannot swamp the machine
+    cases = []
+    for k, (changes, field, limit) in enumerate(REFUSALS):
+        path = net_file(tmp_path, name=f"net{k}", **changes)
+        cases.append((path, field, limit, tmp_path / f"out{k}"))
+    argv = [["--network", str(path), "--out", str(out)] for path, _, _, out in cases]
+    proc = subprocess.run([sys.executable, "-c", _CAPPED_SWEEPS, json.dumps(argv)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    for (path, field, limit, out), (rc, stdout, stderr) in zip(cases, json.loads(proc.stdout)):
+        assert rc == 2 and stdout == ""
+        lines = stderr.splitlines()
+        assert len(lines) == 1 and "Traceback" not in stderr
+        assert lines[0].startswith(f"python -m experiments.sweep: error: {path}: {field}: ")
+        assert limit in lines[0] and "found" in lines[0]
+        assert not out.exists()
 
 
 def test_overload_is_stated_up_front_and_still_runs(tmp_path, capsys):
@@ -176,13 +186,71 @@ def test_controller_flag(tmp_path, capsys, monkeypatch):
     sys.modules.pop("hold_ctrl", None)
 
 
-def test_synthetic_unwritable_out_exits_2_without_traceback(tmp_path):
+def test_synthetic_unwritable_out_exits_2_without_traceback(tmp_path, capsys):
+    from pnsmpc.network import synthetic
+
     (tmp_path / "plain").write_text("a file, not a folder")
     target = tmp_path / "plain" / "net.toml"
-    proc = subprocess.run([sys.executable, "-m", "pnsmpc.network.synthetic", "6", "--out", str(target)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2 and proc.stdout == ""
-    assert proc.stderr == f"python -m pnsmpc.network.synthetic: error: cannot write {target}: Not a directory\n"
+    assert synthetic.main(["6", "--out", str(target)]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == ""
+    assert cap.err == f"python -m pnsmpc.network.synthetic: error: cannot write {target}: Not a directory\n"
+
+
+@pytest.mark.parametrize("mpc_flags", [[], ["--mpc", "full", "diag", "zero"]])
+def test_unsupported_combinations_are_skipped_and_stated_the_same_either_way(mpc_flags, tmp_path):
+    specs, _, skipped = sweep.resolve(sweep.build_parser().parse_args(
+        ["--scenario", "1", "--controller", "admm", "pnp-dempc", "centralized", "--out", str(tmp_path)] + mpc_flags))
+    assert [s.key.split("/")[1] for s in specs] == [
+        "Dss_admm_MPCdiag", "Dss_admm_MPCzero", "Dss_pnp-dempc_MPCdiag",
+        "D_MPCfull", "D_MPCdiag", "D_MPCzero", "Dss_MPCfull", "Dss_MPCdiag", "Dss_MPCzero"]
+    assert skipped == [
+        "--controller admm: skipped D (a distributed controller runs on the Dss partition)",
+        "--controller admm: skipped MPCfull (it supports MPCdiag, MPCzero)",
+        "--controller pnp-dempc: skipped D (a distributed controller runs on the Dss partition)",
+        "--controller pnp-dempc: skipped MPCfull, MPCzero (it supports MPCdiag)"]
+
+
+def test_nothing_to_run_is_a_usage_error(tmp_path, capsys):
+    rc, _, err = run(["--scenario", "1", "--controller", "pnp-dempc", "--mpc", "zero", "--out", str(tmp_path / "o")],
+                     capsys)
+    assert rc == 2 and err.count("\n") == 1
+    assert "nothing to run: --controller pnp-dempc: skipped D" in err and "skipped MPCzero (it supports MPCdiag)" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_notes_of_the_network_are_stated_up_front_and_it_still_runs(tmp_path, capsys):
+    path = net_file(tmp_path)
+    path.write_text(path.read_text().replace("u_max = 0.5", "u_max = 0.5\ntheta_max = 5.7", 1))
+    out = tmp_path / "out"
+    rc, _, err = run(["--network", str(path), "--mpc", "zero", "--discretization", "D", "--out", str(out),
+                      "--no-plots", "--quiet"], capsys)
+    assert rc == 0 and err.splitlines() == [
+        "python -m experiments.sweep: note: twoarea: area[1].theta_max = 5.7 rad is above the plausible range "
+        "(0, 0.785] rad of the linear model (the benchmark's is 0.1 rad; 5.7 degrees would be 0.0995 rad)"]
+
+
+def _write_slow_controller(path) -> None:
+    path.write_text(
+        "import time\nimport numpy as np\nfrom pnsmpc import ControlStep\n"
+        "class Slow:\n    def step(self, x, load):\n        time.sleep(0.02)\n"
+        "        return ControlStep(np.asarray(load, float).copy(), 'optimal', 0.0, 'hold')\n"
+        "def factory(network, model, options):\n    return Slow()\n")
+
+
+def test_a_long_closed_loop_shows_its_progress(tmp_path, capsys, monkeypatch):
+    from experiments import progress
+
+    monkeypatch.setattr(progress, "DELAY", 0.05)
+    _write_slow_controller(tmp_path / "slow_ctrl.py")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    args = ["--network", str(net_file(tmp_path)), "--controller", "slow_ctrl:factory", "--mpc", "zero",
+            "--discretization", "D", "--out", str(tmp_path / "out"), "--no-plots"]
+    rc, _, err = run(args, capsys)
+    assert rc == 0 and "twoarea/D_slow_ctrl.factory_MPCzero: simulating" in err and "sample" in err
+    rc, _, err = run(args + ["--quiet"], capsys)
+    assert rc == 0 and err == ""
+    sys.modules.pop("slow_ctrl", None)
 
 
 def test_long_step_progress_on_stderr_and_quiet_silences_it(capsys, monkeypatch):

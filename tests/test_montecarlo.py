@@ -1,9 +1,10 @@
 """Monte Carlo studies (experiments.montecarlo): draws, the plant/noise keywords of the closed
 loop, Dask vs serial bit for bit, resume, failed runs recorded, bad arguments.
 
-The serial and the Dask studies are both run through the command line, so that both use
-single-threaded BLAS (see experiments/montecarlo/__main__.py): a multi-threaded BLAS changes
-the last bits of a result, which is exactly what the bit-for-bit test must not hide.
+Every study here runs with single-threaded BLAS, as Dask's workers and ``python -m
+experiments.montecarlo`` do (see experiments/montecarlo/__main__.py): in this process through
+``threadpoolctl``, since a multi-threaded BLAS changes the last bits of a result, which is
+exactly what the bit-for-bit test must not hide.
 """
 
 from __future__ import annotations
@@ -17,10 +18,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
+from experiments.montecarlo.cli import main as mc_main
 from experiments.montecarlo.draws import AREA_PARAMETERS, STEP_TIMES, draw_run, run_networks
 from experiments.montecarlo.execution import run_study
 from experiments.montecarlo.store import RUNS_FILE, StudyFolderError, read_rows
+from experiments.montecarlo.summary import summarize
 from experiments.montecarlo.task import TIMING_COLUMNS, StudyConfig, _cached_controller, run_controller
 from pnsmpc import load_scenario, make_controller, simulate_closed_loop
 from pnsmpc.control.protocol import ControlStep
@@ -36,6 +40,14 @@ def _cli(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     if check:
         assert proc.returncode == 0, proc.stderr[-2000:]
     return proc
+
+
+def _main(capsys, *args: str) -> tuple[int, str, str]:
+    """``python -m experiments.montecarlo ARGS`` in this process, with one BLAS thread."""
+    with threadpool_limits(limits=1):
+        rc = mc_main(list(args))
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
 
 
 def _exact(rows: list[dict], skip: tuple[str, ...] = ()) -> list[dict]:
@@ -69,9 +81,27 @@ def test_draws_depend_only_on_seed_scenario_and_run():
     # ranges
     assert a.area_factors.shape == (5, len(AREA_PARAMETERS)) and a.tie_factors.shape == (5,)
     assert np.all(np.abs(a.area_factors - 1) <= 0.2) and np.all(np.abs(a.tie_factors - 1) <= 0.2)
-    assert 5 <= len(a.load_steps) <= 10
+    assert len(a.load_steps) <= 10 and len({(s.time, s.area) for s in a.load_steps}) == len(a.load_steps)
     assert all(STEP_TIMES[0] <= s.time <= STEP_TIMES[1] and abs(s.level) <= 0.22 and s.area in net.area_ids
                for s in a.load_steps)
+
+
+def test_draws_at_one_sample_and_area_keep_the_later_level():
+    net = load_scenario(1)
+    dropped = 0
+    for r in range(40):  # each run's network is valid (one step per sample and area), with every draw's profile
+        d = draw_run(net, 3, 1, r, mismatch=0.1, load_max=0.28)
+        rng = np.random.default_rng(np.random.SeedSequence([3, 1, r]))  # the documented draws, again
+        rng.uniform(size=(4, 5)), rng.uniform(size=3)
+        count = int(rng.integers(4, 8, endpoint=True))
+        times, areas = rng.integers(5, 40, size=count, endpoint=True), rng.integers(0, 4, size=count)
+        levels = 0.28 * rng.uniform(-1.0, 1.0, size=count)
+        profile = np.zeros((net.Tsim, 4))
+        for t, a, v in sorted(zip(times, areas, levels), key=lambda x: x[0]):  # stable: later draws win
+            profile[t:, a] = v
+        np.testing.assert_array_equal(run_networks(net, d)[0].load_profile(), profile)
+        dropped += count - len(d.load_steps)
+    assert dropped > 0  # some draws repeated a (time, area)
 
 
 def test_run_networks_scale_the_plant_only():
@@ -163,14 +193,15 @@ def dies_once_factory(network, model, options):
     return _DiesOnce(network)
 
 
-def test_dask_local_cluster_equals_serial_bit_for_bit_even_when_a_worker_dies(tmp_path, monkeypatch):
+def test_dask_local_cluster_equals_serial_bit_for_bit_even_when_a_worker_dies(tmp_path, monkeypatch, capsys):
     marker = tmp_path / "died"
     monkeypatch.setenv("PNSMPC_TEST_DIE_MARKER", str(marker))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT), str(ROOT / "tests")]))  # for the workers
     marker.write_text("serial run: nobody dies")
     study = STUDY[:7] + ["test_montecarlo:dies_once_factory"] + STUDY[7:]
-    _cli(*study, "--workers", "0", "--no-plots", "--out", str(tmp_path / "serial"))
+    assert _main(capsys, *study, "--workers", "0", "--no-plots", "--out", str(tmp_path / "serial"))[0] == 0
     marker.unlink()
-    _cli(*study, "--workers", "2", "--chunk", "2", "--out", str(tmp_path / "dask"))
+    assert _main(capsys, *study, "--workers", "2", "--chunk", "2", "--out", str(tmp_path / "dask"))[0] == 0
     assert marker.read_text() != str(os.getpid())  # a worker process died (and its chunk was run again)
     serial, dask = read_rows(tmp_path / "serial" / RUNS_FILE), read_rows(tmp_path / "dask" / RUNS_FILE)
     assert len(serial) == 16
@@ -184,15 +215,16 @@ def test_dask_local_cluster_equals_serial_bit_for_bit_even_when_a_worker_dies(tm
     assert all(w["replay_matches"] for w in b["worst"])
     assert (tmp_path / "dask" / "distributions.png").stat().st_size > 0
     worst = b["worst"][0]
-    proc = _cli("replay", "--out", str(tmp_path / "dask"), "--scenario", str(worst["scenario"]),
-                "--run", str(worst["run"]), "--controller", "centralized")
-    assert "equal to runs.csv bit for bit" in proc.stdout
+    rc, out, _ = _main(capsys, "replay", "--out", str(tmp_path / "dask"), "--scenario", str(worst["scenario"]),
+                       "--run", str(worst["run"]), "--controller", "centralized")
+    assert rc == 0 and "equal to runs.csv bit for bit" in out
 
 
 def test_resume_after_interrupted_study_gives_the_same_table(tmp_path):
     config = StudyConfig(scenarios=(1,), controllers=("centralized", "test_montecarlo:equilibrium_factory"),
-                         runs=8, mismatch=(0.1, 0.2), seed=2)
+                         runs=8, mismatch=(0.1, 0.2), seed=2, load_max=0.2)  # loads <= 0.2: no run errs
     whole = run_study(config, tmp_path / "whole", workers=0, chunk=3, quiet=True)
+    assert not any(r["status"] == "error" for r in whole.rows)
     assert len(whole.rows) == 8 * 2 * 2
     by_level = {(r["run"], r["F"]): r["mismatch"] for r in whole.rows}
     assert all(abs(by_level[(r, 0.2)] - 2 * by_level[(r, 0.1)]) < 1e-15 for r in range(8))  # same variates
@@ -251,29 +283,180 @@ def test_failed_runs_are_recorded_and_the_study_goes_on(tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["--runs", "0"], "--runs: expected an integer >= 1, found 0"),
     (["--mismatch", "0.1", "1.5"], "--mismatch: expected numbers in [0, 1), found 1.5"),
-    (["--scenario", "4"], "--scenario: expected some of 1 2 3, found 4"),
+    (["--scenario", "4"], "--scenario: expected some of 1 2 3 (or scenario1, scenario2, scenario3) or pnp, found 4"),
     (["--controller", "nosuch"], "--controller nosuch --mpc zero: controller: expected 'centralized'"),
     (["--scheduler", "/nonexistent/scheduler.json"], "--scheduler: expected an address"),
+    (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler tcp://127.0.0.1:1: cannot connect to tcp://127.0.0.1:1"),
     (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "not allowed with argument"),
     (["--noise", "nan"], "--noise: expected a number >= 0, found nan"),
+    (["--network", "/nonexistent/net.toml"], "/nonexistent/net.toml: cannot read the file"),
 ])
-def test_bad_arguments_exit_2_with_one_line(tmp_path, args, message):
+def test_bad_arguments_exit_2_with_one_line(tmp_path, args, message, capsys, monkeypatch):
+    import distributed
+
+    monkeypatch.setattr(distributed, "Client", None)  # refused before Dask is asked to connect
     base = {"--runs": "2", "--scenario": "1", "--mismatch": "0.1"}
     for k in range(0, len(args), 2):
         base.pop(args[k], None)
     argv = [x for kv in base.items() for x in kv] + args + ["--out", str(tmp_path / "study")]
-    proc = _cli(*argv, check=False)
-    assert proc.returncode == 2
-    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr and message in proc.stderr
+    try:
+        rc, _, err = _main(capsys, *argv)
+    except SystemExit as exc:  # argparse's own errors
+        rc, err = exc.code, capsys.readouterr().err
+    assert rc == 2
+    assert err.count("\n") == 1 and "Traceback" not in err and message in err
     assert not (tmp_path / "study").exists()
 
 
-def test_resume_with_other_arguments_exits_2_and_writes_nothing(tmp_path):
+def test_bad_arguments_in_a_real_process_have_no_traceback(tmp_path):
+    proc = _cli("--runs", "2", "--scenario", "4", "--out", str(tmp_path / "study"), check=False)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+    assert proc.stderr.startswith("python -m experiments.montecarlo: error: --scenario: expected some of 1 2 3")
+    assert not (tmp_path / "study").exists()
+
+
+def test_resume_with_other_arguments_exits_2_and_writes_nothing(tmp_path, capsys):
     out = tmp_path / "study"
-    _cli("--runs", "2", "--scenario", "1", "--workers", "0", "--no-plots", "--out", str(out))
+    assert _main(capsys, "--runs", "2", "--scenario", "1", "--workers", "0", "--no-plots", "--quiet",
+                 "--out", str(out))[0] == 0
     before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
-    proc = _cli("--runs", "2", "--scenario", "1", "--mismatch", "0.3", "--workers", "0", "--out", str(out),
-                check=False)
-    assert proc.returncode == 2 and proc.stderr.count("\n") == 1
-    assert "mismatch: stored [0.1], given [0.3]" in proc.stderr
+    for args, message in ((["--mismatch", "0.3"], "mismatch: stored [0.1], given [0.3]"),
+                          (["--runs", "1"], "--runs: expected at least the 2 runs of the study")):
+        argv = {"--runs": "2", "--scenario": "1", "--workers": "0", "--out": str(out)} | dict(zip(args[::2], args[1::2]))
+        rc, _, err = _main(capsys, *[x for kv in argv.items() for x in kv])
+        assert rc == 2 and err.count("\n") == 1 and message in err
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+
+
+# ------------------------------------------------------------------ failures, state, scenarios, extension
+class _FailsAfterFirstBuild:
+    """Marker-controlled factory: builds once (the up-front check), then raises as a worker that
+    cannot import the module would, until the marker file says it can."""
+
+    builds = 0
+
+
+def flaky_factory(network, model, options):
+    """``test_montecarlo:flaky_factory``: fails unless PNSMPC_TEST_IMPORTABLE names an existing file."""
+    _FailsAfterFirstBuild.builds += 1
+    if _FailsAfterFirstBuild.builds > 1 and not Path(os.environ["PNSMPC_TEST_IMPORTABLE"]).exists():
+        raise ModuleNotFoundError("No module named 'my_agc' (test)")
+    return _Equilibrium(network)
+
+
+def test_a_study_whose_runs_err_counts_them_exits_1_and_a_resume_retries_them(tmp_path, monkeypatch, capsys):
+    flag = tmp_path / "importable"
+    monkeypatch.setenv("PNSMPC_TEST_IMPORTABLE", str(flag))
+    monkeypatch.setattr(_FailsAfterFirstBuild, "builds", 0)
+    out = tmp_path / "study"
+    args = ["--runs", "3", "--scenario", "1", "--controller", "test_montecarlo:flaky_factory", "--load-max", "0.2",
+            "--workers", "0", "--no-plots", "--out", str(out)]
+    rc, stdout, err = _main(capsys, *args)
+    assert rc == 1 and "3 of 3 runs ended in an error" in err
+    rows = read_rows(out / RUNS_FILE)
+    assert [r["status"] for r in rows] == ["error"] * 3
+    assert all(r["reason"] == "ModuleNotFoundError: No module named 'my_agc' (test)" for r in rows)
+    group = json.loads((out / "summary.json").read_text())["groups"][0]
+    assert (group["runs"], group["errors"], group["share_non_optimal"], group["share_violation"]) == (3, 3, None, None)
+    row = next(ln for ln in (out / "summary.md").read_text().splitlines() if ln.startswith("| test_montecarlo"))
+    assert row.startswith("| test_montecarlo:flaky_factory MPCzero | 0.1 | 3 | 3 | - |") and "| - | - |" in row
+    flag.write_text("the module imports now")
+    rc, _, err = _main(capsys, *args)
+    rows = read_rows(out / RUNS_FILE)
+    assert rc == 0 and "ended in an error" not in err
+    assert [r["status"] for r in rows] == ["optimal"] * 3  # the three runs, retried
+
+
+class _InfAtStep10(_Equilibrium):
+    def __init__(self, network):
+        super().__init__(network)
+        self.k = 0
+
+    def step(self, x, load):
+        self.k += 1
+        step = super().step(x, load)
+        return step if self.k != 11 else ControlStep(np.r_[np.inf, step.u[1:]], "optimal", 0.0, "eq")
+
+
+def inf_factory(network, model, options):
+    """``test_montecarlo:inf_factory``: +inf in area 1 at step 10."""
+    return _InfAtStep10(network)
+
+
+def test_a_non_finite_input_is_an_error_row_and_the_summary_says_so(tmp_path):
+    config = StudyConfig(scenarios=(1,), controllers=("centralized", "test_montecarlo:inf_factory"), runs=3,
+                         mismatch=(0.1,), seed=1)
+    with threadpool_limits(limits=1):
+        rows = run_study(config, tmp_path, workers=0, quiet=True).rows
+    bad = [r for r in rows if r["controller"] == "test_montecarlo:inf_factory"]
+    assert [r["status"] for r in bad] == ["error"] * 3 and all(np.isnan(r["eta"]) for r in bad)
+    assert all(r["reason"] == "u[0] = inf (area 1) is not finite (step 10, non_finite)" and r["steps"] == 10
+               for r in bad)
+    summary = summarize(config, rows, tmp_path)
+    group = next(g for g in summary["groups"] if g["controller"] == "test_montecarlo:inf_factory")
+    assert group["errors"] == 3 and group["eta"]["mean"] is None and group["eta_vs_centralized"]["pairs"] == 0
+
+
+class _Stateful(_Equilibrium):
+    """A user controller with memory and no reset(): u = clip(load) + 1e-3 (steps it has taken, mod 7)."""
+
+    def __init__(self, network):
+        super().__init__(network)
+        self.taken = 0
+
+    def step(self, x, load):
+        step = super().step(x, load)
+        self.taken += 1
+        return ControlStep(np.clip(step.u + 1e-3 * (self.taken % 7), -self.u_max, self.u_max), "optimal", 0.0, "eq")
+
+
+def stateful_factory(network, model, options):
+    """``test_montecarlo:stateful_factory``."""
+    return _Stateful(network)
+
+
+def test_a_stateful_user_controller_gives_each_runs_numbers_whatever_ran_before(tmp_path):
+    config = StudyConfig(scenarios=(2,), controllers=("test_montecarlo:stateful_factory",), runs=4,
+                         mismatch=(0.2,), seed=9)
+    with threadpool_limits(limits=1):
+        table = run_study(config, tmp_path, workers=0, chunk=4, quiet=True).rows  # runs 0..3 in one process, in order
+        alone = [run_controller(config, 2, r, "test_montecarlo:stateful_factory", "zero", 0.2)[0] for r in (3, 1)]
+    assert _numbers([table[3], table[1]]) == _numbers(alone)
+    assert len({r["eta"] for r in table}) == 4
+
+
+def test_studies_of_named_scenarios_and_network_files_replay_bit_for_bit(tmp_path, capsys):
+    from conftest import two_area_toml
+
+    net = tmp_path / "two.toml"
+    net.write_text(two_area_toml(name="twoarea", Tsim=60))
+    out = tmp_path / "study"
+    rc, _, _ = _main(capsys, "--runs", "2", "--scenario", "scenario1", "pnp", "--network", str(net), "--controller",
+                     "centralized", "test_montecarlo:equilibrium_factory", "--load-max", "0.2", "--workers", "0",
+                     "--no-plots", "--quiet", "--out", str(out))
+    assert rc == 0
+    rows = read_rows(out / RUNS_FILE)
+    assert [(r["scenario"], r["run"]) for r in rows[::2]] == [(1, 0), (1, 1), ("pnp", 0), ("pnp", 1),
+                                                                ("twoarea", 0), ("twoarea", 1)]
+    assert all(r["status"] == "optimal" and r["steps"] == {1: 100, "pnp": 150, "twoarea": 60}[r["scenario"]]
+               for r in rows)
+    md = (out / "summary.md").read_text()
+    assert "## scenario1\n" in md and "## pnp\n" in md and "## twoarea\n" in md
+    assert json.loads((out / "study.json").read_text())["config"]["networks"][0][0] == "twoarea"
+    net.write_text("this file changed after the study: the study keeps its own copy")
+    for scenario in ("pnp", "twoarea"):
+        rc, stdout, _ = _main(capsys, "replay", "--out", str(out), "--scenario", scenario, "--run", "1",
+                              "--controller", "centralized")
+        assert rc == 0 and "equal to runs.csv bit for bit" in stdout
+
+
+def test_more_runs_extend_a_finished_study(tmp_path):
+    config = StudyConfig(scenarios=(1,), controllers=("test_montecarlo:equilibrium_factory",), runs=3,
+                         mismatch=(0.1,), seed=3, load_max=0.2)
+    with threadpool_limits(limits=1):
+        run_study(config, tmp_path / "study", workers=0, quiet=True)
+        more = run_study(dataclasses.replace(config, runs=5), tmp_path / "study", workers=0, quiet=True)
+        whole = run_study(dataclasses.replace(config, runs=5), tmp_path / "whole", workers=0, quiet=True)
+    assert (more.runs_skipped, more.runs_done) == (3, 2)
+    assert _numbers(more.rows) == _numbers(whole.rows)
+    assert json.loads((tmp_path / "study" / "study.json").read_text())["config"]["runs"] == 5

@@ -11,9 +11,11 @@ import pytest
 
 import pnsmpc
 from pnsmpc.control.preflight import (
-    check_centralized,
+    check_memory,
     check_network,
-    condensed_qp_bytes,
+    check_trajectories,
+    controller_memory,
+    network_notes,
     overload_notes,
     trace_nonfinite,
     trajectory_bytes,
@@ -53,18 +55,21 @@ def test_benchmark_scenarios_pass_and_estimates_scale():
     net = pnsmpc.load_scenario("scenario1")
     longer = dataclasses.replace(net, Tsim=1000)
     assert trajectory_bytes(longer) > 9 * trajectory_bytes(net)
-    assert condensed_qp_bytes(4, 30) > 3.5 * condensed_qp_bytes(4, 15)
+    full = [controller_memory(dataclasses.replace(net, mpc=pnsmpc.MpcSettings(N=N)), mpc="full").build
+            for N in (15, 30)]
+    assert full[1] > 3.5 * full[0]  # the condensed QP grows as N^2
 
 
 def test_memory_limits_name_tsim_and_horizon():
     net = pnsmpc.load_scenario("scenario1")
     limit = trajectory_bytes(net) - 1
     with pytest.raises(NetworkError, match=r"^Tsim: expected at most 99 samples for 4 areas .* found 100$"):
-        check_network(net, centralized=False, limit=limit)
-    need = condensed_qp_bytes(4, 15)
-    with pytest.raises(NetworkError, match=r"^mpc.N: expected a horizon of at most 14 .* found 15$"):
-        check_centralized(net, limit=need - 1)
-    check_centralized(net, limit=need)
+        check_trajectories(net, limit=limit)
+    need = trajectory_bytes(net) + controller_memory(net, mpc="diag").total
+    with pytest.raises(NetworkError, match=r"^mpc.N: expected a horizon of at most 14 for the centralized controller "
+                                           r"\(condensed formulation, D, MPCdiag\) of 4 areas .* found 15$"):
+        check_memory(net, mpc="diag", limit=need - 1)
+    assert check_memory(net, mpc="diag", limit=need).path == "condensed"
 
 
 def test_load_level_limit():
@@ -117,8 +122,27 @@ def test_ordinary_networks_need_no_expm_in_the_check(monkeypatch):
     real = disc.zoh
     monkeypatch.setattr(disc, "zoh", lambda *a: calls.append(a) or real(*a))
     for net in (pnsmpc.load_scenario("scenario2"), synthetic_network(300, seed=2)):
-        check_network(net, centralized=False)
+        check_network(net, controller="decentralized", discretization="Dss")
     assert calls == []
     with pytest.raises(NetworkError, match=r"^area\[3\]\.R: "):
         check_network(scenario1_with(3, R=1e-12))
     assert len(calls) == 1 and calls[0][0].shape == (4, 4)  # that area alone, with its neighbours' states
+
+
+def test_notes_name_the_load_steps_of_absent_areas_and_an_implausible_theta_max():
+    pnp = pnsmpc.load_scenario("pnp")
+    assert network_notes(pnp) == []
+    early = pnsmpc.LoadStep(time=10, area=5, level=0.05)  # area 5 plugs in at t = 50
+    late = pnsmpc.LoadStep(time=120, area=4, level=0.05)  # area 4 leaves at t = 100
+    net = dataclasses.replace(pnp, load_steps=pnp.load_steps + (early, late))
+    k = len(pnp.load_steps)
+    assert network_notes(net) == [
+        f"load_step[{k + 1}] of area 5 at time 10: the area is out of the network then (it is in from t=50, "
+        "when the level applies)",
+        f"load_step[{k + 2}] of area 4 at time 120: the area is out of the network then (it is never in again: "
+        "the level never applies)"]
+    degrees = scenario1_with(2, theta_max=5.7)
+    assert network_notes(degrees) == [
+        "area[2].theta_max = 5.7 rad is above the plausible range (0, 0.785] rad of the linear model (the "
+        "benchmark's is 0.1 rad; 5.7 degrees would be 0.0995 rad)"]
+    assert network_notes(scenario1_with(2, theta_max=0.78)) == []

@@ -1,7 +1,8 @@
 """The random draws of one Monte Carlo run: load steps, plant mismatch, measurement noise.
 
 Run ``r`` of scenario ``s`` in a study of seed ``K`` draws everything from one generator,
-``numpy.random.default_rng(numpy.random.SeedSequence([K, s, r]))``, and from nothing else, so
+``numpy.random.default_rng(numpy.random.SeedSequence([K, s, r]))`` (a scenario given by name,
+``"pnp"`` or a network file's, enters as :func:`scenario_entropy`), and from nothing else, so
 a run's numbers do not depend on the number of workers, the scheduler or the order in which
 runs complete. The draws are taken in a fixed order, and each is a fixed transformation of
 standard variates, so the same ``(K, s, r)`` gives the same *shape* of draw whatever the
@@ -25,13 +26,15 @@ study's mismatch ``F``, load range or noise level (runs pair up across studies t
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
 
 from pnsmpc.network.network import LoadStep, Network
 
-__all__ = ["AREA_PARAMETERS", "STEP_TIMES", "RunDraw", "default_load_max", "draw_run", "run_networks"]
+__all__ = ["AREA_PARAMETERS", "STEP_TIMES", "RunDraw", "default_load_max", "draw_run", "run_networks",
+           "scenario_entropy"]
 
 AREA_PARAMETERS = ("H", "R", "D", "Tt", "Tg")
 """Area parameters that deviate in the plant, in draw order."""
@@ -46,8 +49,9 @@ class RunDraw:
 
     Attributes
     ----------
-    seed, scenario, run : int
-        The generator's entropy ``SeedSequence([seed, scenario, run])``.
+    seed, run : int
+    scenario : int or str
+        The generator's entropy is ``SeedSequence([seed, scenario_entropy(scenario), run])``.
     area_factors : ndarray, shape (M, 5)
         Plant / nominal ratio of ``H, R, D, Tt, Tg`` of each area (state order).
     tie_factors : ndarray, shape (n_ties,)
@@ -59,7 +63,7 @@ class RunDraw:
     """
 
     seed: int
-    scenario: int
+    scenario: int | str
     run: int
     area_factors: np.ndarray
     tie_factors: np.ndarray
@@ -73,21 +77,32 @@ class RunDraw:
         return float(np.sqrt(np.mean(dev**2)))
 
 
+def scenario_entropy(scenario: int | str) -> int:
+    """The scenario's entry in ``SeedSequence([K, s, r])``: its number (1, 2, 3), or for a name the
+    first 8 bytes of its SHA-256 as an integer (the same in every process and on every machine)."""
+    if isinstance(scenario, str):
+        return int.from_bytes(hashlib.sha256(scenario.encode("utf-8")).digest()[:8], "big")
+    return int(scenario)
+
+
 def default_load_max(network: Network) -> float:
     """The largest ``|level|`` of the network's own load steps (0.0 when it has none)."""
     return max((abs(s.level) for s in network.load_steps), default=0.0)
 
 
-def draw_run(network: Network, seed: int, scenario: int, run: int, *, mismatch: float,
+def draw_run(network: Network, seed: int, scenario: int | str, run: int, *, mismatch: float,
              load_max: float, noise: float = 0.0) -> RunDraw:
-    """Draw run ``run`` of scenario number ``scenario`` from ``SeedSequence([seed, scenario, run])``.
+    """Draw run ``run`` of ``scenario`` from ``SeedSequence([seed, scenario_entropy(scenario), run])``.
 
     Parameters
     ----------
     network : Network
         The nominal network (areas, ties, ``Tsim``).
-    seed, scenario, run : int
-        Non-negative integers; the only source of randomness.
+    seed, run : int
+        Non-negative integers.
+    scenario : int or str
+        A scenario number or a network's name (:func:`scenario_entropy`); with ``seed`` and
+        ``run`` the only source of randomness.
     mismatch : float
         ``F`` in ``[0, 1)``: each plant parameter is the nominal one times a factor in
         ``[1 - F, 1 + F]``.
@@ -100,7 +115,7 @@ def draw_run(network: Network, seed: int, scenario: int, run: int, *, mismatch: 
     -------
     RunDraw
     """
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(scenario), int(run)]))
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), scenario_entropy(scenario), int(run)]))
     M = network.n_areas
     area_factors = 1.0 + mismatch * rng.uniform(-1.0, 1.0, size=(M, len(AREA_PARAMETERS)))
     tie_factors = 1.0 + mismatch * rng.uniform(-1.0, 1.0, size=len(network.ties))
@@ -113,7 +128,7 @@ def draw_run(network: Network, seed: int, scenario: int, run: int, *, mismatch: 
     last = {(s.time, s.area): k for k, s in enumerate(drawn)}  # a later draw at the same (time, area) wins
     steps = tuple(s for k, s in enumerate(drawn) if last[(s.time, s.area)] == k)
     x_noise = noise * rng.standard_normal((network.Tsim, network.n_states)) if noise > 0 else None
-    return RunDraw(seed=int(seed), scenario=int(scenario), run=int(run), area_factors=area_factors,
+    return RunDraw(seed=int(seed), scenario=scenario, run=int(run), area_factors=area_factors,
                    tie_factors=tie_factors, load_steps=steps, noise=x_noise)
 
 

@@ -21,7 +21,9 @@ loses no row already written, and a restarted study skips the runs in the table.
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
+import socket
 import sys
 import time
 from collections.abc import Iterator
@@ -34,10 +36,13 @@ from experiments.montecarlo.store import append_rows, check_study, start_table, 
 from experiments.montecarlo.task import StudyConfig, run_chunk
 
 __all__ = ["QUIET_CLUSTER", "ClusterConnectError", "StudyOutcome", "auto_chunk", "chunks", "dask_client",
-           "run_study"]
+           "probe_scheduler", "run_study"]
 
 SCHEME_PREFIXES = ("tcp://", "tls://", "ws://", "wss://", "inproc://", "ucx://")
 CONNECT_TIMEOUT = "20s"
+PROBE_TIMEOUT = 3.0
+"""Seconds to open a TCP connection to the scheduler before anything runs (an unreachable
+address is refused then, not after Dask's own retries for :data:`CONNECT_TIMEOUT`)."""
 MAX_AUTO_CHUNK = 100
 CHUNKS_PER_WORKER = 8
 QUIET_CLUSTER = {
@@ -94,6 +99,42 @@ def chunks(config: StudyConfig, done: set[tuple[int, int]], size: int) -> list[t
         todo = [r for r in range(config.runs) if (s, r) not in done]
         out.extend((s, tuple(todo[k:k + size])) for k in range(0, len(todo), size))
     return out
+
+
+def _address(scheduler: str) -> str:
+    """The address of ``scheduler``: itself, or the ``address`` of a scheduler file."""
+    if scheduler.startswith(SCHEME_PREFIXES):
+        return scheduler
+    try:
+        address = json.loads(Path(scheduler).read_text(encoding="utf-8"))["address"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ClusterConnectError(f"--scheduler {scheduler}: expected a Dask scheduler file with an address "
+                                  f"({type(exc).__name__}: {exc})") from exc
+    if not isinstance(address, str) or not address.startswith(SCHEME_PREFIXES):
+        raise ClusterConnectError(f"--scheduler {scheduler}: expected an address like tcp://host:8786 in the "
+                                  f"file, found {address!r}")
+    return address
+
+
+def probe_scheduler(scheduler: str, timeout: float = PROBE_TIMEOUT) -> None:
+    """Refuse, within ``timeout`` seconds, a scheduler whose TCP address cannot be reached.
+
+    Raises
+    ------
+    ClusterConnectError
+        If a ``tcp://`` (or ``tls://``) address, given or read from the scheduler file, does not
+        accept a connection (other schemes are left to Dask).
+    """
+    address = _address(scheduler)
+    if not address.startswith(("tcp://", "tls://")):
+        return
+    host, _, port = address.split("://", 1)[1].rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            pass
+    except (OSError, ValueError) as exc:
+        raise ClusterConnectError(f"--scheduler {scheduler}: cannot connect to {address} "
+                                  f"({type(exc).__name__}: {exc})") from exc
 
 
 @contextlib.contextmanager

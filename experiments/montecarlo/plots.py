@@ -17,6 +17,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from experiments.montecarlo.summary import scenario_title
 from pnsmpc.io.atomic import atomic_path
 
 __all__ = ["plot_study"]
@@ -60,7 +61,7 @@ def _distributions(rows: list[dict[str, Any]], scenarios: list[int], labels: lis
             if shown:
                 ax.boxplot([data[k] for k in shown], positions=[k + 1 for k in shown], showfliers=True)
             ax.set_xticks(range(1, len(boxes) + 1), names, fontsize=7)
-            ax.set_title(f"scenario {s}: {title}", fontsize=10)
+            ax.set_title(f"{scenario_title(s)}: {title}", fontsize=10)
             ax.set_yscale("log" if all(v > 0 for d in data for v in d) and any(data) else "linear")
     return _save(fig, path)
 
@@ -101,7 +102,7 @@ def _mismatch(rows: list[dict[str, Any]], scenarios: list[int], labels: list[tup
                 ax.scatter(xs, ys, s=8, alpha=0.6, label=name)
         ax.set_xlabel("mismatch level F" if len(levels) > 1 else "mismatch (rms of plant/nominal - 1)")
         ax.set_ylabel(f"eta / eta at F = {levels[0]:g} (same run)" if len(levels) > 1 else "eta")
-        ax.set_title(f"scenario {s}", fontsize=10)
+        ax.set_title(scenario_title(s), fontsize=10)
         ax.legend(fontsize=7)
     return _save(fig, path)
 
@@ -121,7 +122,7 @@ def plot_study(rows: list[dict[str, Any]], out: Path) -> list[Path]:
     list of Path
         The files written.
     """
-    scenarios = sorted({r["scenario"] for r in rows})
+    scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
     levels = sorted({r["F"] for r in rows})
     labels = _labels(rows)
     if not scenarios:

@@ -52,16 +52,14 @@ def load_config(out: Path) -> StudyConfig:
     """
     path = out / STUDY_FILE
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))["config"]
-        fields = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
-        return StudyConfig(**fields)
+        return StudyConfig.from_json(json.loads(path.read_text(encoding="utf-8"))["config"])
     except FileNotFoundError as exc:
         raise StudyFolderError(f"{path}: not found (is --out the folder of a study?)") from exc
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise StudyFolderError(f"{path}: cannot read the study's arguments ({exc})") from exc
 
 
-def replay(config: StudyConfig, out: Path, scenario: int, run: int, variant: tuple[str, str, float],
+def replay(config: StudyConfig, out: Path, scenario: int | str, run: int, variant: tuple[str, str, float],
            save: Path | None) -> Replay:
     """Run ``variant = (controller, mpc, F)`` on run ``run`` of ``scenario`` again; save it to ``save``."""
     row, result = run_controller(config, scenario, run, *variant)

@@ -1,11 +1,13 @@
 """A study's summary: statistics per scenario and controller, paired differences, worst runs.
 
-For each scenario, mismatch level F and controller (kind and terminal design): the number of runs, mean,
-median, 95th percentile and worst (largest) of eta and Phi over the runs that produced
-numbers, the share of runs with any non-optimal step (or an error), the share with a
-constraint violation on the plant (``max_constraint_violation > VIOLATION_TOL``), and the
-paired differences ``eta - eta_centralized`` (same scenario, run, F and terminal design) with
-the same four statistics. Written as ``summary.json`` and ``summary.md``.
+For each scenario, mismatch level F and controller (kind and terminal design): the number of runs
+and of runs that ended in an error (status ``"error"``: no closed loop, or one the harness
+stopped), then over the other runs the mean, median, 95th percentile and worst (largest) of
+eta and Phi, the share with any non-optimal step and the share with a constraint violation on
+the plant (``max_constraint_violation > VIOLATION_TOL``), and the paired differences
+``eta - eta_centralized`` (same scenario, run, F and terminal design) with the same four
+statistics. A group whose every run is an error has no statistics ("-"). Written as
+``summary.json`` and ``summary.md``.
 """
 
 from __future__ import annotations
@@ -20,10 +22,12 @@ import numpy as np
 
 from experiments.montecarlo.task import StudyConfig
 from pnsmpc.io.atomic import write_text_atomic
+from pnsmpc.settings import CONSTRAINT_VIOLATION_TOL
 
-__all__ = ["VIOLATION_TOL", "group_stats", "replay_command", "summarize", "worst_runs", "write_summary"]
+__all__ = ["VIOLATION_TOL", "group_stats", "replay_command", "scenario_title", "summarize", "worst_runs",
+           "write_summary"]
 
-VIOLATION_TOL = 1e-9
+VIOLATION_TOL = CONSTRAINT_VIOLATION_TOL
 """A plant state beyond its bound by more than this counts as a constraint violation."""
 
 REFERENCE = "centralized"
@@ -58,16 +62,20 @@ def group_stats(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
     for (s, kind, mpc, F), group in groups.items():
         ref = groups.get((s, REFERENCE, mpc, F)) if kind != REFERENCE else None
-        n = len(group)
+        ran = [r for r in group if r["status"] != "error"]
+
+        def share(test) -> float | None:
+            return sum(map(test, ran)) / len(ran) if ran else None
+
         out.append({
-            "scenario": s, "F": F, "controller": kind, "mpc": mpc, "runs": n,
-            "errors": sum(r["status"] == "error" for r in group),
-            "eta": _stats([r["eta"] for r in group]), "phi": _stats([r["phi"] for r in group]),
-            "share_non_optimal": sum(r["status"] != "optimal" for r in group) / n,
-            "share_violation": sum(r["max_constraint_violation"] > VIOLATION_TOL for r in group) / n,
-            "share_non_optimal_or_violation": sum(r["status"] != "optimal" or r["max_constraint_violation"]
-                                                  > VIOLATION_TOL for r in group) / n,
-            "eta_vs_centralized": _paired(group, ref, "eta"), "phi_vs_centralized": _paired(group, ref, "phi"),
+            "scenario": s, "F": F, "controller": kind, "mpc": mpc, "runs": len(group),
+            "errors": len(group) - len(ran),
+            "eta": _stats([r["eta"] for r in ran]), "phi": _stats([r["phi"] for r in ran]),
+            "share_non_optimal": share(lambda r: r["status"] != "optimal"),
+            "share_violation": share(lambda r: r["max_constraint_violation"] > VIOLATION_TOL),
+            "share_non_optimal_or_violation": share(lambda r: r["status"] != "optimal"
+                                                    or r["max_constraint_violation"] > VIOLATION_TOL),
+            "eta_vs_centralized": _paired(ran, ref, "eta"), "phi_vs_centralized": _paired(ran, ref, "phi"),
         })
     return out
 
@@ -85,9 +93,14 @@ def safe_name(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", text)
 
 
+def scenario_title(scenario: int | str) -> str:
+    """``"scenario2"`` for a benchmark scenario number, the name otherwise (``"pnp"``)."""
+    return f"scenario{scenario}" if isinstance(scenario, int) else str(scenario)
+
+
 def worst_path(out: Path, row: dict[str, Any]) -> Path:
-    """Where the worst run of a group is saved: ``worst/scenario<s>_<controller>_MPC<mpc>_F<F>/dataSim.mat``."""
-    name = f"scenario{row['scenario']}_{safe_name(row['controller'])}_MPC{row['mpc']}_F{row['F']:g}"
+    """Where the worst run of a group is saved: ``worst/<scenario>_<controller>_MPC<mpc>_F<F>/dataSim.mat``."""
+    name = f"{safe_name(scenario_title(row['scenario']))}_{safe_name(row['controller'])}_MPC{row['mpc']}_F{row['F']:g}"
     return out / "worst" / name / "dataSim.mat"
 
 
@@ -120,6 +133,10 @@ def _num(value: float | None, scale: float = 1.0) -> str:
     return "-" if value is None else f"{value * scale:.4g}"
 
 
+def _share(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1%}"
+
+
 def _pair(d: dict[str, Any] | None) -> str:
     return "-" if d is None else f"{_num(d['mean'])} / {_num(d['worst'])}"
 
@@ -129,22 +146,24 @@ def markdown(summary: dict[str, Any]) -> str:
     c = summary["config"]
     lines = [f"# Monte Carlo study: {c['runs']} runs per scenario, mismatch F = {', '.join(map(str, c['mismatch']))}, "
              f"noise {c['noise']}, seed {c['seed']}, model {c['discretization']}", ""]
-    head = ("| controller | F | runs | eta mean | eta median | eta p95 | eta worst | Phi mean | Phi median | "
+    head = ("| controller | F | runs | errors | eta mean | eta median | eta p95 | eta worst | Phi mean | Phi median | "
             "Phi p95 | Phi worst | non-optimal | violation | d eta vs centr. (mean / worst) | "
             "d Phi vs centr. (mean / worst) |")
-    for s in sorted({g["scenario"] for g in summary["groups"]}):
-        lines += [f"## Scenario {s}", "", head, "|" + "---|" * 15]
+    lines += ["Statistics and shares over the runs without error (errors: runs with no closed loop, or one "
+              "the harness stopped: see `runs.csv`, column reason).", ""]
+    for s in dict.fromkeys(g["scenario"] for g in summary["groups"]):
+        lines += [f"## {scenario_title(s)}", "", head, "|" + "---|" * 16]
         for g in (g for g in summary["groups"] if g["scenario"] == s):
             e, p, de, dp = g["eta"], g["phi"], g["eta_vs_centralized"], g["phi_vs_centralized"]
-            lines.append(f"| {g['controller']} MPC{g['mpc']} | {g['F']:g} | {g['runs']} | {_num(e['mean'])} | "
-                         f"{_num(e['median'])} | "
+            lines.append(f"| {g['controller']} MPC{g['mpc']} | {g['F']:g} | {g['runs']} | {g['errors']} | "
+                         f"{_num(e['mean'])} | {_num(e['median'])} | "
                          f"{_num(e['p95'])} | {_num(e['worst'])} | {_num(p['mean'])} | {_num(p['median'])} | "
-                         f"{_num(p['p95'])} | {_num(p['worst'])} | {g['share_non_optimal']:.1%} | "
-                         f"{g['share_violation']:.1%} | {_pair(de)} | {_pair(dp)} |")
+                         f"{_num(p['p95'])} | {_num(p['worst'])} | {_share(g['share_non_optimal'])} | "
+                         f"{_share(g['share_violation'])} | {_pair(de)} | {_pair(dp)} |")
         lines.append("")
     lines += ["## Worst runs (largest eta), saved for replay", ""]
     for w in summary["worst"]:
-        lines.append(f"- scenario {w['scenario']}, {w['controller']} MPC{w['mpc']}, F = {w['F']:g}: run {w['run']}, "
+        lines.append(f"- {scenario_title(w['scenario'])}, {w['controller']} MPC{w['mpc']}, F = {w['F']:g}: run {w['run']}, "
                      f"eta {_num(w['eta'])}, status {w['status']}, `{w['mat']}`: `{w['replay']}`"
                      + ("" if w.get("replay_matches", True) else " (the saved replay DIFFERS from the table)"))
     return "\n".join(lines) + "\n"
