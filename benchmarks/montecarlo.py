@@ -62,14 +62,14 @@ def _cpu() -> float:
 
 def _direct(config, scenario: int, kind: str) -> tuple[float, float]:
     from experiments.montecarlo.draws import run_networks
-    from experiments.montecarlo.task import _nominal, controller_for, draw_for
+    from experiments.montecarlo.task import controller_for, draw_for, nominal
     from pnsmpc import simulate_closed_loop
 
     ctrl = controller_for(config, scenario, kind, "zero")
     cpu, start = _cpu(), time.perf_counter()
     for r in range(config.runs):
         draw = draw_for(config, scenario, r, 0.2)
-        run_net, plant = run_networks(_nominal(scenario), draw)
+        run_net, plant = run_networks(nominal(config, scenario), draw)
         ctrl.reset()
         simulate_closed_loop(run_net, ctrl, plant_network=plant, measurement_noise=draw.noise)
     return time.perf_counter() - start, _cpu() - cpu

@@ -40,10 +40,12 @@ def elapsed(label: str, *, enabled: bool = True, interval: float = 1.0) -> Itera
     start = time.monotonic()
 
     def tick() -> None:
+        if stop.wait(DELAY):
+            return  # done before anything is shown
+        shown.set()
+        bar.refresh()
         while not stop.wait(interval):
-            if time.monotonic() - start >= DELAY:
-                shown.set()
-                bar.refresh()
+            bar.refresh()
 
     thread = threading.Thread(target=tick, daemon=True)
     thread.start()

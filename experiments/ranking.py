@@ -162,15 +162,17 @@ def _ms(seconds: float | None) -> str:
 
 
 def _redesigns(rec: dict[str, Any]) -> str:
-    """Areas that redesigned at each event, e.g. ``"3 (t=50), 2 (t=100)"`` (a controller rebuilt
-    whole by the harness: ``"all 5, rebuilt whole (t=50)"``); ``"-"`` without events."""
+    """Areas that redesigned at each event, e.g. ``"3 (t=50), 2 (t=100)"``; a controller whose design
+    is local but that the harness rebuilt whole (no ``handle_event``) says so:
+    ``"all 5, rebuilt whole (t=50)"``; ``"-"`` without events."""
     events = rec.get("events") or []
     if not events:
         return "-"
+    local = rec.get("design_info") != "whole network"
     cells = []
     for e in events:
         count = len(e.get("redesigned") or [])
-        what = f"all {count}, rebuilt whole" if e.get("rebuilt") else str(count)
+        what = f"all {count}, rebuilt whole" if e.get("rebuilt") and local else str(count)
         cells.append(f"{what} (t={e['time']}{'' if e.get('accepted') else ', refused'})")
     return ", ".join(cells)
 
@@ -197,19 +199,21 @@ def _row(rank: int, rec: dict[str, Any], ref: dict[str, Any] | None) -> str:
     its = "-" if rec.get("iterations_mean") is None else \
         f"{rec['iterations_mean']:.2f} / {rec['iterations_max']}"
     timings = rec.get("timings", {})
-    cells = [str(rank), rec["discretization"], f"MPC{rec['mpc']}", rec["controller"], _num(rec.get("eta"), ".6f"),
+    cells = [rec["discretization"], f"MPC{rec['mpc']}", rec["controller"], _num(rec.get("eta"), ".6f"),
              "0 (reference)" if central else _pct(rec.get("eta"), ref and ref.get("eta")),
              _num(rec.get("phi"), ".6f"),
              "0 (reference)" if central else _pct(rec.get("phi"), ref and ref.get("phi")),
              str(rec.get("design_info") or "-"), _redesigns(rec), _design_time(rec), comm, its,
              _ms(timings.get("step_time_parallel_median")), _ms(timings.get("step_time_total_median")),
-             _num(rec.get("max_constraint_violation"), ".2g"), str(rec.get("guarantee") or "-"), _status(rec)]
+             _num(rec.get("max_constraint_violation"), ".2g"), str(rec.get("guarantee") or "-"), _status(rec),
+             str(rank)]
     return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"  # a "|" in a cell is escaped
 
 
-HEADER = ("| rank | disc. | MPC | controller | eta | eta vs centralized [%] | Phi | Phi vs centralized [%] "
+HEADER = ("| disc. | MPC | controller | eta | eta vs centralized [%] | Phi | Phi vs centralized [%] "
           "| design uses | areas redesigned per event | design time [s] (initial + events) | online communication "
-          "| iterations mean / max | parallel [ms/step] | total [ms/step] | max violation | guarantee | status |")
+          "| iterations mean / max | parallel [ms/step] | total [ms/step] | max violation | guarantee | status "
+          "| rank |")
 
 
 def _tolerance(rows: Sequence[dict[str, Any]]) -> tuple[float, str]:

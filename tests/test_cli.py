@@ -77,38 +77,57 @@ REFUSALS = [  # the values of the issue: (changes, field, what the message says)
     ({"level": 1e308}, "load_step[2].level", "expected |level| <= 1e+06"),
 ]
 
-_CAPPED_SWEEPS = """
-import contextlib, io, json, resource, sys
+_CAPPED = """
+import contextlib, io, json, resource, runpy, sys
 resource.setrlimit(resource.RLIMIT_AS, (4 << 30, 4 << 30))
-from experiments import sweep
 out = []
-for args in json.loads(sys.argv[1]):
+for module, args in json.loads(sys.argv[1]):
     err, std = io.StringIO(), io.StringIO()
+    sys.argv = [module] + args
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(std):
-        rc = sweep.main(args)
+        try:
+            runpy.run_module(module, run_name="__main__", alter_sys=True)  # as python -m MODULE ARGS
+            rc = 0
+        except SystemExit as exc:
+            rc = exc.code
     out.append([rc, std.getvalue(), err.getvalue()])
 print(json.dumps(out))
 """
 
 
-def test_unrunnable_network_refused_before_work(tmp_path):
-    # in one child process limited to 4 GiB of address space, as a regression would try to allocate them:
-    # it fails there, it cannot swamp the machine
+def _capped(jobs: list) -> list:
+    """``python -m MODULE ARGS`` for each (module, args), in one child process limited to 4 GiB of address
+    space (a regression that allocates what it should refuse fails there, it cannot swamp the machine); an
+    uncaught exception would end the child with its traceback. Returns (exit code, stdout, stderr) each."""
+    proc = subprocess.run([sys.executable, "-c", _CAPPED, json.dumps(jobs)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=180)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout)
+
+
+def test_refusals_before_work_are_one_line_exit_2_in_a_real_process(tmp_path):
     cases = []
     for k, (changes, field, limit) in enumerate(REFUSALS):
         path = net_file(tmp_path, name=f"net{k}", **changes)
-        cases.append((path, field, limit, tmp_path / f"out{k}"))
-    argv = [["--network", str(path), "--out", str(out)] for path, _, _, out in cases]
-    proc = subprocess.run([sys.executable, "-c", _CAPPED_SWEEPS, json.dumps(argv)], cwd=ROOT, capture_output=True,
-                          text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr
-    for (path, field, limit, out), (rc, stdout, stderr) in zip(cases, json.loads(proc.stdout)):
+        cases.append((f"{path}: {field}: ", limit, tmp_path / f"out{k}", ["--network", str(path)]))
+    cases.append(("--mpc best: ", "unknown MPC 'best'", tmp_path / "bad", ["--mpc", "best"]))
+    jobs = [["experiments.sweep", args + ["--out", str(out)]] for _, _, out, args in cases]
+    jobs.append(["experiments.montecarlo", ["--runs", "2", "--scenario", "4", "--out", str(tmp_path / "study")]])
+    results = _capped(jobs)
+    for (where, limit, out, _), (rc, stdout, stderr) in zip(cases, results):
         assert rc == 2 and stdout == ""
         lines = stderr.splitlines()
         assert len(lines) == 1 and "Traceback" not in stderr
-        assert lines[0].startswith(f"python -m experiments.sweep: error: {path}: {field}: ")
-        assert limit in lines[0] and "found" in lines[0]
+        if where.startswith("--mpc"):
+            assert lines[0] == "python -m experiments.sweep: error: unknown MPC 'best': expected one of full, diag, zero"
+        else:
+            assert lines[0].startswith(f"python -m experiments.sweep: error: {where}")
+            assert limit in lines[0] and "found" in lines[0]
         assert not out.exists()
+    rc, stdout, stderr = results[-1]
+    assert rc == 2 and stdout == "" and stderr.count("\n") == 1
+    assert stderr.startswith("python -m experiments.montecarlo: error: --scenario: expected some of 1 2 3")
+    assert not (tmp_path / "study").exists()
 
 
 def test_overload_is_stated_up_front_and_still_runs(tmp_path, capsys):
@@ -235,10 +254,10 @@ def _write_slow_controller(path) -> None:
         "import time\nimport numpy as np\nfrom pnsmpc import ControlStep\n"
         "class Slow:\n    def step(self, x, load):\n        time.sleep(0.02)\n"
         "        return ControlStep(np.asarray(load, float).copy(), 'optimal', 0.0, 'hold')\n"
-        "def factory(network, model, options):\n    return Slow()\n")
+        "def factory(network, model, options):\n    time.sleep(0.3)\n    return Slow()\n")
 
 
-def test_a_long_closed_loop_shows_its_progress(tmp_path, capsys, monkeypatch):
+def test_a_long_build_and_closed_loop_show_their_progress(tmp_path, capsys, monkeypatch):
     from experiments import progress
 
     monkeypatch.setattr(progress, "DELAY", 0.05)
@@ -248,6 +267,7 @@ def test_a_long_closed_loop_shows_its_progress(tmp_path, capsys, monkeypatch):
             "--discretization", "D", "--out", str(tmp_path / "out"), "--no-plots"]
     rc, _, err = run(args, capsys)
     assert rc == 0 and "twoarea/D_slow_ctrl.factory_MPCzero: simulating" in err and "sample" in err
+    assert "\rtwoarea/D_slow_ctrl.factory_MPCzero: building: done in " in err  # a build of 0.3 s > DELAY
     rc, _, err = run(args + ["--quiet"], capsys)
     assert rc == 0 and err == ""
     sys.modules.pop("slow_ctrl", None)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -74,6 +76,8 @@ def test_presence_mask():
     (event(5, "unplug", 3) + event(6, "plug_in", 3) + event(7, "plug_in", 3), "event[3].area",
      "area 3, which is already in"),
     (event(5, "unplug", 1) + event(6, "unplug", 2) + event(7, "unplug", 3), "event[3].area", "the last one"),
+    (event(5, "unplug", 3) + event(5, "plug_in", 3), "event[2]",
+     "expected at most one event per area and sample, found a plug_in of area 3 at t=5 after the unplug of event[1]"),
 ])
 def test_event_validation_names_the_field(events, field, words):
     with pytest.raises(NetworkFileError) as info:
@@ -271,13 +275,36 @@ def test_result_of_an_event_run_saves_and_loads(tmp_path):
     assert back.events == res.events
 
 
+def test_the_readme_one_liner_runs_a_network_with_events():
+    from pnsmpc.factory import make_controller
+
+    pnp = load_scenario("pnp")
+    res = simulate_closed_loop(pnp, make_controller(pnp, "D", "zero"))  # built for the areas in at t = 0
+    assert res.complete and res.all_optimal and len(res.events) == 2
+    explicit = simulate_closed_loop(pnp, make_controller(network_at(pnp, 0), "D", "zero"))
+    np.testing.assert_array_equal(res.x, explicit.x)
+    assert (res.eta, res.phi, res.status) == (explicit.eta, explicit.phi, explicit.status)
+    # a distributed kind gets its local redesign on events (the sweep's options)
+    assert make_controller(pnp, "Dss", "diag", controller="admm").options.terminal_synthesis == "distributed"
+
+
+def test_a_controller_built_for_every_area_is_refused_before_the_first_step():
+    from pnsmpc.factory import make_controller
+
+    pnp = load_scenario("pnp")
+    whole = make_controller(replace(pnp, events=()), "D", "zero")  # 5 areas, but 4 are in at t = 0
+    with pytest.raises(ControllerConfigError, match=r"model B has shape \(20, 5\) but the network has 16 states "
+                                                    r"and 4 areas \(build the controller with pnsmpc.make_controller"):
+        simulate_closed_loop(pnp, whole)
+
+
 def test_centralized_controller_is_rebuilt_on_each_event():
     from pnsmpc.factory import make_controller
 
     pnp = load_scenario("pnp")
     res = simulate_closed_loop(pnp, make_controller(network_at(pnp, 0), "Dss", "zero"))
-    assert [(e["time"], e["accepted"], e["redesigned"]) for e in res.events] == [
-        (50, True, [1, 2, 3, 4, 5]), (100, True, [1, 2, 3, 5])]
+    assert [(e["time"], e["accepted"], e["redesigned"], e["rebuilt"]) for e in res.events] == [
+        (50, True, [1, 2, 3, 4, 5], True), (100, True, [1, 2, 3, 5], True)]
     assert all(e["design_time"] > 0 for e in res.events)
     assert res.all_optimal and res.controller == "MPCzero" and res.scheme == "Dss"
     # the step at each event time is that of a controller built for the new topology from scratch

@@ -26,13 +26,12 @@ def _own_mpc_network(tmp_path):
     return path
 
 
-@pytest.mark.parametrize("mpc", ["diag", "zero"])
-def test_readme_example_gives_the_sweeps_eta(tmp_path, mpc):
+def test_readme_example_gives_the_sweeps_eta(tmp_path):
+    # the README example with MPCzero (MPCdiag, as written in the README: test_readme_example_run_as_written)
     path = _own_mpc_network(tmp_path)
-    # the README example, as written
     net = pnsmpc.read_network(path)
-    result = pnsmpc.simulate_closed_loop(net, pnsmpc.make_controller(net, "D", mpc))
-    sweep = run_experiment(ExperimentSpec(pnsmpc.read_network(path), "D", mpc, builtin=False))
+    result = pnsmpc.simulate_closed_loop(net, pnsmpc.make_controller(net, "D", "zero"))
+    sweep = run_experiment(ExperimentSpec(pnsmpc.read_network(path), "D", "zero", builtin=False))
     assert sweep.record["status"] == "ok"
     assert abs(result.eta - sweep.record["eta"]) <= 1e-12
     assert abs(result.phi - sweep.record["phi"]) <= 1e-12
@@ -42,11 +41,8 @@ def test_readme_example_gives_the_sweeps_eta(tmp_path, mpc):
     np.testing.assert_array_equal(result.setup["R"], 3.0 * np.eye(4))
     model = pnsmpc.discretize(pnsmpc.continuous_model(net), "D", net.Ts)
     np.testing.assert_array_equal(result.setup["A"], model.A)
-    assert result.controller == f"MPC{mpc}" and result.scheme == "D"
-    if mpc == "zero":
-        assert not np.any(result.setup["S"])
-    else:
-        np.testing.assert_array_equal(result.setup["S"], terminal_design(net, model, "diag").S)
+    assert result.controller == "MPCzero" and result.scheme == "D"
+    assert not np.any(result.setup["S"])
 
 
 def test_controller_uses_the_networks_mpc_settings(tmp_path):
@@ -164,7 +160,16 @@ def test_readme_example_run_as_written(tmp_path):
     scope: dict = {}
     exec(block.replace('"my_grid.toml"', repr(str(path))), scope)
     sweep = run_experiment(ExperimentSpec(pnsmpc.read_network(path), "D", "diag", builtin=False))
-    assert abs(scope["result"].eta - sweep.record["eta"]) <= 1e-12
+    result, net = scope["result"], scope["net"]
+    assert sweep.record["status"] == "ok" and abs(result.eta - sweep.record["eta"]) <= 1e-12
+    assert abs(result.phi - sweep.record["phi"]) <= 1e-12
+    # what was run is what is saved: the file's horizon and weights, the spec's S and model
+    assert result.N == 5 and result.controller == "MPCdiag" and result.scheme == "D"
+    np.testing.assert_array_equal(result.setup["Q"], net.Q_matrix())
+    np.testing.assert_array_equal(result.setup["R"], 3.0 * np.eye(4))
+    np.testing.assert_array_equal(result.setup["A"], pnsmpc.discretize(pnsmpc.continuous_model(net), "D", net.Ts).A)
+    np.testing.assert_array_equal(result.setup["S"], sweep.result.setup["S"])
+    assert np.any(result.setup["S"])
 
 
 def test_readme_uses_public_names_only():

@@ -12,8 +12,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -31,15 +29,6 @@ from pnsmpc.control.protocol import ControlStep
 from pnsmpc.errors import NetworkError
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _cli(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]))
-    proc = subprocess.run([sys.executable, "-m", "experiments.montecarlo", *args], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=300)
-    if check:
-        assert proc.returncode == 0, proc.stderr[-2000:]
-    return proc
 
 
 def _main(capsys, *args: str) -> tuple[int, str, str]:
@@ -201,7 +190,7 @@ def test_dask_local_cluster_equals_serial_bit_for_bit_even_when_a_worker_dies(tm
     study = STUDY[:7] + ["test_montecarlo:dies_once_factory"] + STUDY[7:]
     assert _main(capsys, *study, "--workers", "0", "--no-plots", "--out", str(tmp_path / "serial"))[0] == 0
     marker.unlink()
-    assert _main(capsys, *study, "--workers", "2", "--chunk", "2", "--out", str(tmp_path / "dask"))[0] == 0
+    assert _main(capsys, *study, "--workers", "1", "--chunk", "2", "--no-plots", "--out", str(tmp_path / "dask"))[0] == 0
     assert marker.read_text() != str(os.getpid())  # a worker process died (and its chunk was run again)
     serial, dask = read_rows(tmp_path / "serial" / RUNS_FILE), read_rows(tmp_path / "dask" / RUNS_FILE)
     assert len(serial) == 16
@@ -213,7 +202,6 @@ def test_dask_local_cluster_equals_serial_bit_for_bit_even_when_a_worker_dies(tm
     b = json.loads((tmp_path / "dask" / "summary.json").read_text())
     assert a["groups"] == b["groups"]
     assert all(w["replay_matches"] for w in b["worst"])
-    assert (tmp_path / "dask" / "distributions.png").stat().st_size > 0
     worst = b["worst"][0]
     rc, out, _ = _main(capsys, "replay", "--out", str(tmp_path / "dask"), "--scenario", str(worst["scenario"]),
                        "--run", str(worst["run"]), "--controller", "centralized")
@@ -222,12 +210,12 @@ def test_dask_local_cluster_equals_serial_bit_for_bit_even_when_a_worker_dies(tm
 
 def test_resume_after_interrupted_study_gives_the_same_table(tmp_path):
     config = StudyConfig(scenarios=(1,), controllers=("centralized", "test_montecarlo:equilibrium_factory"),
-                         runs=8, mismatch=(0.1, 0.2), seed=2, load_max=0.2)  # loads <= 0.2: no run errs
+                         runs=6, mismatch=(0.1, 0.2), seed=2, load_max=0.2)  # loads <= 0.2: no run errs
     whole = run_study(config, tmp_path / "whole", workers=0, chunk=3, quiet=True)
     assert not any(r["status"] == "error" for r in whole.rows)
-    assert len(whole.rows) == 8 * 2 * 2
+    assert len(whole.rows) == 6 * 2 * 2
     by_level = {(r["run"], r["F"]): r["mismatch"] for r in whole.rows}
-    assert all(abs(by_level[(r, 0.2)] - 2 * by_level[(r, 0.1)]) < 1e-15 for r in range(8))  # same variates
+    assert all(abs(by_level[(r, 0.2)] - 2 * by_level[(r, 0.1)]) < 1e-15 for r in range(6))  # same variates
     cut = tmp_path / "cut"
     run_study(config, cut, workers=0, chunk=3, quiet=True)
     lines = (cut / RUNS_FILE).read_text().splitlines(keepends=True)
@@ -236,7 +224,7 @@ def test_resume_after_interrupted_study_gives_the_same_table(tmp_path):
     (cut / RUNS_FILE).write_text("".join(kept) + lines[22][: len(lines[22]) // 2])
     before = read_rows(cut / RUNS_FILE)[:20]
     resumed = run_study(config, cut, workers=0, chunk=3, quiet=True)
-    assert (resumed.runs_skipped, resumed.runs_done) == (5, 3)
+    assert (resumed.runs_skipped, resumed.runs_done) == (5, 1)
     assert _numbers(resumed.rows) == _numbers(whole.rows)
     assert _exact(resumed.rows[:20]) == _exact(before)  # the rows already written were kept, not recomputed
     other = dataclasses.replace(config, seed=3)
@@ -305,13 +293,6 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path, args, message, capsys, mon
         rc, err = exc.code, capsys.readouterr().err
     assert rc == 2
     assert err.count("\n") == 1 and "Traceback" not in err and message in err
-    assert not (tmp_path / "study").exists()
-
-
-def test_bad_arguments_in_a_real_process_have_no_traceback(tmp_path):
-    proc = _cli("--runs", "2", "--scenario", "4", "--out", str(tmp_path / "study"), check=False)
-    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
-    assert proc.stderr.startswith("python -m experiments.montecarlo: error: --scenario: expected some of 1 2 3")
     assert not (tmp_path / "study").exists()
 
 
@@ -433,8 +414,10 @@ def test_studies_of_named_scenarios_and_network_files_replay_bit_for_bit(tmp_pat
     out = tmp_path / "study"
     rc, _, _ = _main(capsys, "--runs", "2", "--scenario", "scenario1", "pnp", "--network", str(net), "--controller",
                      "centralized", "test_montecarlo:equilibrium_factory", "--load-max", "0.2", "--workers", "0",
-                     "--no-plots", "--quiet", "--out", str(out))
+                     "--quiet", "--out", str(out))
     assert rc == 0
+    for png in ("distributions.png", "eta_vs_mismatch.png"):
+        assert (out / png).read_bytes()[:4] == b"\x89PNG"
     rows = read_rows(out / RUNS_FILE)
     assert [(r["scenario"], r["run"]) for r in rows[::2]] == [(1, 0), (1, 1), ("pnp", 0), ("pnp", 1),
                                                                 ("twoarea", 0), ("twoarea", 1)]

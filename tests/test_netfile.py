@@ -92,6 +92,9 @@ BAD = [
     ("step negative", lambda t: replace_once(t, "time = 5", "time = -1"), r"load_step\[1\]\.time: expected an integer sample in \[0, Tsim=50\), found -1"),
     ("step float time", lambda t: replace_once(t, "time = 5", "time = 5.5"), r"load_step\[1\]\.time: expected an integer, found float 5\.5"),
     ("step unknown area", lambda t: replace_once(t, "area = 1", "area = 4"), r"load_step\[1\]\.area: expected the id of an existing area, found unknown id 4"),
+    ("two steps at one sample", lambda t: t + "[[load_step]]\ntime = 5\narea = 1\nlevel = -0.1\n",
+     r"load_step\[2\]: expected one load step per sample and area, found a second step of area 1 at time 5 "
+     r"\(load_step\[1\] is the first\)"),
     ("unknown top key", lambda t: "colour = 3\n" + t, r"colour: unknown key \(expected one of: name, Ts, Tsim"),
     ("bool as number", lambda t: replace_once(t, "P = 4.0", "P = true"), r"tie\[1\]\.P: expected a number, found bool True"),
     ("bad mpc Q", lambda t: t + "[mpc]\nQ = [1.0, 2.0]\n", r"mpc\.Q: expected an array of 4 numbers"),

@@ -11,6 +11,7 @@ import pytest
 
 import pnsmpc
 from pnsmpc.control.preflight import (
+    LIBRARIES,
     check_memory,
     check_network,
     check_trajectories,
@@ -56,7 +57,7 @@ def test_benchmark_scenarios_pass_and_estimates_scale():
     longer = dataclasses.replace(net, Tsim=1000)
     assert trajectory_bytes(longer) > 9 * trajectory_bytes(net)
     full = [controller_memory(dataclasses.replace(net, mpc=pnsmpc.MpcSettings(N=N)), mpc="full").build
-            for N in (15, 30)]
+            - LIBRARIES for N in (15, 30)]
     assert full[1] > 3.5 * full[0]  # the condensed QP grows as N^2
 
 

@@ -112,9 +112,11 @@ def test_ranking_table_states_its_accuracy_and_what_each_event_rebuilt():
             dict(base, controller="admm", eta=0.0921, phi=0.01, design_info="neighbours", accuracy=1e-5,
                  events=local)]
     md = ranking_markdown(recs)
-    rows = {ln.split(" | ")[3]: ln for ln in md.splitlines() if ln.startswith("| ") and "MPCzero" in ln}
-    assert "| all 5, rebuilt whole (t=50) |" in rows["decentralized"]
-    assert "| all 5, rebuilt whole (t=50) |" in rows["centralized"] and "| 3 (t=50) |" in rows["admm"]
+    rows = {ln.split(" | ")[2]: ln for ln in md.splitlines() if ln.startswith("| ") and "MPCzero" in ln}
+    assert "| all 5, rebuilt whole (t=50) |" in rows["decentralized"]  # its design is local, it was rebuilt whole
+    assert "| 5 (t=50) |" in rows["centralized"] and "| 3 (t=50) |" in rows["admm"]
+    rank = {name: ln.rsplit(" | ", 1)[1] for name, ln in rows.items()}  # the last column
+    assert rank == {"admm": "1 |", "centralized": "2 |", "decentralized": "3 |"}  # tied: the local design first
     assert "Stated accuracy: Dss MPCzero: ties within 1e-05 (admm)." in md
 
 

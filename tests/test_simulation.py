@@ -90,6 +90,38 @@ def test_mat_round_trip(tmp_path, reference):
     for name, value in res.setup.items():
         np.testing.assert_array_equal(back.setup[name], value, err_msg=name)
     assert [p.name for p in tmp_path.iterdir()] == ["dataSim.mat"]
+    assert back == res and not back != res  # the same result, field by field (arrays element by element)
+
+
+def test_results_and_steps_compare_by_value():
+    net = load_scenario(1)
+    from pnsmpc.factory import make_controller
+
+    res = simulate_closed_loop(net, make_controller(net, "Dss", controller="admm"))
+    again = simulate_closed_loop(net, make_controller(net, "Dss", controller="admm"))
+    assert res == res and res.communication == res.communication
+    assert res != again  # the step times differ (wall clock), everything else is equal
+    again.solve_time, again.communication.area_times = res.solve_time, res.communication.area_times
+    assert res == again
+    again.u[3, 1] += 1e-15
+    assert res != again and res != "a result"
+    a = ControlStep(np.array([0.1, np.nan]), "optimal", 0.0, "x", extras={"kkt": np.ones(2)}, u_plan=np.ones((3, 2)))
+    b = ControlStep(np.array([0.1, np.nan]), "optimal", 0.0, "x", extras={"kkt": np.ones(2)}, u_plan=np.ones((3, 2)))
+    assert a == b
+    assert a != ControlStep(np.array([0.1, 0.2]), "optimal", 0.0, "x", extras={"kkt": np.ones(2)})
+    assert a != ControlStep(np.array([0.1, np.nan]), "optimal", 0.0, "x", extras={"kkt": np.ones(3)},
+                            u_plan=np.ones((3, 2)))
+
+
+def test_the_communication_of_a_distributed_run_survives_the_mat_file(tmp_path):
+    from pnsmpc.factory import make_controller
+
+    net = load_scenario(2)
+    res = simulate_closed_loop(net, make_controller(net, "Dss", controller="jacobi"))
+    assert res.communication is not None and res.communication.floats.shape == (100, 5)
+    save_mat(res, tmp_path / "dataSim.mat")
+    back = load_mat(tmp_path / "dataSim.mat")
+    assert back.communication == res.communication and back == res
 
 
 def test_mat_layout_matches_reference_structure(tmp_path, reference):

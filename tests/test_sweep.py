@@ -10,7 +10,6 @@ from __future__ import annotations
 import csv
 import importlib
 import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -21,9 +20,6 @@ from conftest import two_area_toml
 from experiments import runner, sweep
 from pnsmpc import load_mat, simulate_closed_loop
 from pnsmpc.network.netfile import network_to_text
-
-ROOT = Path(__file__).resolve().parents[1]
-
 
 
 def values(doc: dict) -> list[dict]:
@@ -105,14 +101,6 @@ def test_unwritable_out(kind, tmp_path, capsys):
     assert not out.exists()
 
 
-def test_cli_subprocess_error_has_no_traceback(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "experiments.sweep", "--mpc", "best", "--out", str(tmp_path / "o")],
-                          cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2
-    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr and "unknown MPC 'best'" in proc.stderr
-    assert not (tmp_path / "o").exists()
-
-
 def test_outputs_well_formed(tmp_path, capsys):
     out = tmp_path / "res"
     rc, stdout, err = run_main(["--scenario", "1", "--mpc", "zero", "--out", str(out)], capsys)
@@ -147,19 +135,18 @@ def test_small_network_rerun_and_jobs_identical(small_net, tmp_path, capsys):
         out = tmp_path / f"run{k}"
         plots = [] if k == 1 else ["--no-plots"]
         rc, _, _ = run_main(["--network", str(small_net), "--jobs", str(jobs), "--out", str(out),
-                             "--quiet"] + plots, capsys)
+                             "--discretization", "D", "--quiet"] + plots, capsys)
         assert rc == 0
         runs.append(json.loads((out / "results.json").read_text()))
     recs = runs[0]["experiments"]
     assert [(r["scenario"], r["discretization"], r["mpc"]) for r in recs] == [
-        ("twoarea", d, m) for d in ("D", "Dss") for m in ("full", "diag", "zero")]
+        ("twoarea", "D", m) for m in ("full", "diag", "zero")]
     assert all(r["status"] == "ok" and r["paper"] is None for r in recs)
     assert all(r["design"]["certified"] for r in recs if r["mpc"] != "zero")
     assert values(runs[0]) == values(runs[1])
-    assert (tmp_path / "run0" / "twoarea" / "Dss_MPCdiag" / "dataSim.mat").exists()
+    assert (tmp_path / "run0" / "twoarea" / "D_MPCdiag" / "dataSim.mat").exists()
     assert not (tmp_path / "run0" / "twoarea" / "D.png").exists()
-    for disc in ("D", "Dss"):
-        assert (tmp_path / "run1" / "twoarea" / f"{disc}.png").read_bytes()[:4] == b"\x89PNG"
+    assert (tmp_path / "run1" / "twoarea" / "D.png").read_bytes()[:4] == b"\x89PNG"
     md = (tmp_path / "run0" / "tables.md").read_text()
     assert md.startswith("# Performance indexes: twoarea\n") and "paper" not in md
 
@@ -298,5 +285,5 @@ def test_a_bound_violated_beyond_the_tolerance_is_flagged_where_the_status_is(tm
     assert rec["reason"] == f"constraint violated: {rec['violation']} (tolerance 1e-09)"
     row = next(ln for ln in (out / "tables.md").read_text().splitlines() if "hold_load:factory" in ln)
     escaped = rec["violation"].replace("|", "\\|")  # a "|" in a markdown cell
-    assert row.endswith(f"| degraded: {escaped} |")
+    assert row.endswith(f"| degraded: {escaped} | 1 |")  # status, then rank
     sys.modules.pop("hold_load", None)

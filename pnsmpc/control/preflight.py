@@ -32,7 +32,7 @@ from pnsmpc.errors import NetworkError
 from pnsmpc.network.events import load_step_notes
 from pnsmpc.network.layout import STATES_PER_AREA
 from pnsmpc.network.network import Network
-from pnsmpc.settings import LAW_CACHE_SIZE, THETA_MAX_PLAUSIBLE
+from pnsmpc.settings import LAW_CACHE_SIZE, SOFT_VERIFIED_MAX_VARIABLES, THETA_MAX_PLAUSIBLE
 
 __all__ = ["LOAD_LEVEL_MAX", "LOCAL_SHAPES", "MemoryEstimate", "check_memory", "check_network", "check_trajectories",
            "controller_memory", "memory_limit", "network_notes", "overload_notes", "trace_nonfinite",
@@ -100,6 +100,10 @@ CLARABEL_FACTOR = 12.0
 the nonzeros of P and A it is given (calibrated on the ellipsoid SOCP of the condensed QP,
 nz = 800, 1600, 2100)."""
 
+LIBRARIES = 20 * 2**20
+"""What the first build and solve of a controller load besides its arrays (CasADi's QP plugin,
+Clarabel, qdldl): measured 15-25 MB on the smallest problems."""
+
 SPARSE_FILL = (2.7, 7.0)
 """The LDL' factor of the sparse KKT matrix (qdldl, AMD ordering), nonzeros per stage: at
 most ``2.7 n^2`` (measured 2.66-2.72 n^2 with the dense A of ``D``, every size); with the
@@ -158,7 +162,11 @@ def _condensed(M: int, N: int, ellipsoid: bool) -> MemoryEstimate:
                    "SOCP: Clarabel (sparse P and A, KKT matrix, factor)":
                        int(CLARABEL_FACTOR * NNZ * (nz * nz // 2 + nnz_a))}
     growth = {f"affine laws ({LAW_CACHE_SIZE} cached)": LAW_CACHE_SIZE * F8 * (2 * nz + ne + r) * (nth + 1)}
-    return MemoryEstimate("condensed", steady, transient, growth)
+    soft = nz + ng + ne  # the soft re-solve's variables: z and one slack per state row and equality
+    soft_terms = {"soft re-solve: penalty and phase-1 QPs": F8 * 2 * soft * soft,
+                  "soft re-solve: DAQP's soft rows, or Clarabel's KKT": CASADI_NNZ * nz * soft}
+    (steady if soft <= SOFT_VERIFIED_MAX_VARIABLES else growth).update(soft_terms)  # built at once when small
+    return MemoryEstimate("condensed", steady | {"libraries": LIBRARIES}, transient, growth)
 
 
 def _sparse(network: Network, N: int, dense_A: bool, ellipsoid: bool) -> MemoryEstimate:
@@ -178,13 +186,13 @@ def _sparse(network: Network, N: int, dense_A: bool, ellipsoid: bool) -> MemoryE
     transient = {"assembly (COO blocks, concatenation)": 2 * 3 * F8 * nnz_K}
     bounded = N * M + max(N - 1, 0) * M  # inputs and angles: a column keeps its entries there too
     growth = {f"cached KKT columns ({columns})": columns * F8 * (n_kkt + bounded)}
-    return MemoryEstimate("sparse", steady, transient, growth)
+    return MemoryEstimate("sparse", steady | {"libraries": LIBRARIES}, transient, growth)
 
 
 LOCAL_SHAPES = {  # kind: (decision entries, parameter entries) of a local QP, N steps, area of degree d
     "decentralized": lambda N, d: (N, 6),
     "jacobi": lambda N, d: (N, 5 + d * N),
-    "admm": lambda N, d: (N + d * (N - 1), 5 + (d + 1) * (N - 1) + d + 1),
+    "admm": lambda N, d: (N + d * (N - 1), 4 + (d + 1) * N),
     "pnp-dempc": lambda N, d: (N, 5),
 }
 """The local QP of each area (:mod:`pnsmpc.distributed.local_qp`; pnp-dempc's tube QP): its
@@ -204,7 +212,8 @@ def _local(network: Network, N: int, kind: str, zero: bool) -> MemoryEstimate:
                    + CASADI_NNZ * ny * (ny + r // 2 + ne))
         transient = max(transient, F8 * 2 * (ny + ne) ** 2)
         growth += (LAW_CACHE_SIZE - 1) * law
-    return MemoryEstimate("local", {"local QPs: data, rows, unconstrained law, QP plugin": steady},
+    return MemoryEstimate("local", {"local QPs: data, rows, unconstrained law, QP plugin": steady,
+                                    "libraries": LIBRARIES},
                           {"a local law's KKT matrix and LU": transient},
                           {f"local affine laws ({LAW_CACHE_SIZE} per area)": growth})
 
