@@ -13,9 +13,17 @@ MPCfull/MPCdiag/MPCzero), tables printed with the paper's values beside ours. In
 for a controller other than the centralized one), ``<scenario>/<D|Dss>.png`` plots and
 ``manifest.json``, the list of this run's files: a later sweep into the same folder
 replaces the files an earlier one listed and leaves every other file alone. List flags
-add up (``--mpc full --mpc zero`` is ``--mpc full zero``). Every argument and network is
-validated before anything runs (sizes against memory, values against what the numerics
-carry); load steps beyond an area's ``u_max`` are stated up front and still run.
+add up (``--mpc full --mpc zero`` is ``--mpc full zero``). Each controller runs every
+discretization and terminal design asked for (or the defaults) that it supports; the others
+are skipped and stated up front, in ``results.json`` and in ``tables.md``. Every argument,
+network and experiment is validated before anything runs (the memory of its trajectories
+and controller, values against what the numerics carry); what runs but may not be what was
+meant (load steps beyond an area's ``u_max``, load steps of areas out of the network, an
+implausible ``theta_max``) is stated up front, and it still runs. Every step of every
+controller is checked (:mod:`pnsmpc.sim.checks`): a rejected step ends that experiment as
+failed (step, kind, detail, traceback in its record; the partial ``dataSim.mat`` kept), the
+others and every report are still written. Builds and closed loops longer than 2 s show
+their progress on stderr.
 """
 
 
@@ -98,14 +106,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mpc", nargs="+", action="extend", default=None, metavar="M",
                    help="full, diag and/or zero (default: all three)")
     p.add_argument("--controller", nargs="+", action="extend", default=None, metavar="C",
-                   help="centralized (default), a distributed kind, or package.module:factory")
+                   help="centralized (default), a distributed kind, or package.module:factory; each runs the "
+                        "discretizations and MPC designs it supports (the others are skipped, and said so)")
     p.add_argument("--solver", default="auto", help="QP solver of the controller (default: auto = daqp, the fastest measured)")
     p.add_argument("--jobs", type=int, default=1, metavar="N", help="parallel worker processes (default 1)")
     p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results/)")
     p.add_argument("--no-plots", action="store_true", help="do not draw the PNG plots")
     p.add_argument("--quiet", action="store_true",
-                   help="no progress (experiments, long terminal designs) and no tables on the terminal; "
-                        "refusals and overload notes are still printed")
+                   help="no progress (experiments, long builds and closed loops) and no tables on the terminal; "
+                        "refusals and notes are still printed")
     return p
 
 

@@ -35,11 +35,10 @@ def status(key):
     return next(int(line.split()[1]) * 1024 for line in open("/proc/self/status") if line.startswith(key))
 
 
-peaks = []
-for kind, mpc, M, N in json.loads(sys.argv[1]):
+def build(kind, mpc, M, N):  # in a forked child: a fresh heap; the parent has built nothing (no threads yet)
     net = synthetic_network(M, "grid", 1, None, 30, None, N=N)
     read, write = os.pipe()
-    pid = os.fork()  # a fresh heap for each build; the parent has built nothing (no threads yet)
+    pid = os.fork()
     if pid == 0:
         base = status("VmRSS:")
         with open("/proc/self/clear_refs", "w") as f:
@@ -49,15 +48,23 @@ for kind, mpc, M, N in json.loads(sys.argv[1]):
         os.write(write, str(status("VmHWM:") - base).encode())
         os._exit(0)
     os.close(write)
-    os.waitpid(pid, 0)
-    peaks.append(int(os.read(read, 64)))
+    return pid, read
+
+
+cases = json.loads(sys.argv[1])
+peaks = []
+for k in range(0, len(cases), 3):  # three children at a time
+    children = [build(*case) for case in cases[k:k + 3]]
+    for pid, read in children:
+        os.waitpid(pid, 0)
+        peaks.append(int(os.read(read, 64)))
 print(json.dumps(peaks))
 """
 
-CASES = [  # (controller, mpc, areas, horizon): three sizes of each formulation
-    ("centralized", "full", 4, 60), ("centralized", "full", 4, 90), ("centralized", "full", 4, 130),
-    ("centralized", "zero", 60, 40), ("centralized", "zero", 100, 40), ("centralized", "zero", 10, 600),
-    ("admm", "zero", 4, 90), ("admm", "zero", 4, 120), ("admm", "zero", 7, 80),
+CASES = [  # (controller, mpc, areas, horizon): three sizes of each formulation, in order of size
+    ("centralized", "full", 4, 60), ("centralized", "zero", 60, 40), ("admm", "zero", 4, 90),
+    ("centralized", "full", 4, 90), ("centralized", "zero", 10, 400), ("admm", "zero", 7, 80),
+    ("centralized", "full", 4, 130), ("centralized", "zero", 100, 40), ("admm", "zero", 4, 120),
 ]
 
 
@@ -69,11 +76,12 @@ def test_estimates_are_within_a_factor_2_of_the_measured_peak():
     for (kind, mpc, M, N), peak in zip(CASES, json.loads(proc.stdout)):
         estimate = controller_memory(synthetic_network(M, "grid", 1, None, 30, None, N=N), kind, "Dss", mpc)
         table.append((kind, mpc, M, N, estimate.path, estimate.build / 2**20, peak / 2**20))
-    assert [row[4] for row in table] == ["condensed"] * 3 + ["sparse"] * 3 + ["local"] * 3
+    assert [row[4] for row in table] == ["condensed", "sparse", "local"] * 3
     report = "\n".join(f"{k} MPC{m} M={M} N={N} ({p}): estimate {e:.0f} MB, measured {r:.0f} MB"
                        for k, m, M, N, p, e, r in table)
     assert all(0.5 <= e / r <= 2.0 for *_, e, r in table), report
-    assert table[2][6] > 2 * table[0][6]  # the sizes differ enough to test the growth, not a constant
+    for path in range(3):  # the sizes differ enough to test the growth, not a constant
+        assert table[6 + path][6] > 1.5 * table[path][6], report
 
 
 def test_local_shapes_are_the_built_controllers():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import struct
 
 import numpy as np
+from conftest import two_area_toml
 
 import pnsmpc
 from experiments.plots import DPI, MAX_WIDTH_PX, build_figure, plot_scenario
@@ -33,13 +34,13 @@ def png_size(path):
 
 
 def test_png_at_most_4000_px_wide(tmp_path):
-    net = pnsmpc.load_scenario("scenario1")
-    fig = build_figure(net, runs(net))
-    width, height = png_size(plot_scenario(net, runs(net), tmp_path / "p.png"))
+    two = pnsmpc.network.netfile.network_from_text(two_area_toml())
+    fig = build_figure(two, runs(two))
+    width, height = png_size(plot_scenario(two, runs(two), tmp_path / "p.png"))
     assert (width, height) == tuple(round(v) for v in fig.get_size_inches() * DPI)  # the PNG is the figure's size
-    for M in (4, 12, 50):  # one block of panels, two blocks (wrapped 8 per row), the summary and heat maps
+    for M in (4, 9, 50):  # one block of panels, two blocks (wrapped 8 per row), the summary and heat maps
         net = pnsmpc.load_scenario("scenario1") if M == 4 else synthetic_network(M, "ring_chords", 3, None, 40, None)
-        width, height = build_figure(net, runs(net)).get_size_inches() * DPI
+        width, height = build_figure(net, runs(net, gains=(1.0, 0.5) if M < 50 else (1.0,))).get_size_inches() * DPI
         assert 800 <= width <= MAX_WIDTH_PX and height <= MAX_WIDTH_PX  # still a figure a person reads
 
 
@@ -61,7 +62,7 @@ def test_theta_and_u_bounds_are_drawn():
         assert _bounds(axes[0, a]) == {area.theta_max, -area.theta_max}
         assert _bounds(axes[3, a]) == {area.u_max, -area.u_max}
     big = synthetic_network(50, "ring_chords", 3, None, 40, None)
-    summary = build_figure(big, runs(big))
+    summary = build_figure(big, runs(big, gains=(1.0,)))
     assert _bounds(summary.axes[0]) == {1.0} and _bounds(summary.axes[2]) == {1.0}
 
 

@@ -39,6 +39,7 @@ from experiments.montecarlo.store import check_study
 from experiments.montecarlo.store import parse_scenario as parse_stored_scenario
 from experiments.montecarlo.summary import markdown, safe_name, scenario_title, summarize, write_summary
 from experiments.montecarlo.task import StudyConfig, controller_for, nominal
+from experiments.progress import elapsed
 from lmi.errors import LmiError
 from pnsmpc.control.preflight import network_notes
 from pnsmpc.errors import NetworkFileError, PnsmpcError
@@ -172,13 +173,15 @@ def config_from_args(args: argparse.Namespace) -> StudyConfig:
                        discretization=args.discretization, solver=args.solver, networks=networks)
 
 
-def _check_controllers(config: StudyConfig) -> None:
+def _check_controllers(config: StudyConfig, quiet: bool) -> None:
     """Build every controller and terminal design once (first scenario, cached in this process),
-    so that a bad name, an unsupported design or an infeasible terminal design fails up front."""
+    so that a bad name, an unsupported design, a controller that cannot fit in memory or an
+    infeasible terminal design fails up front (a build over 2 s shows its progress)."""
     for kind in config.controllers:
         for mpc in config.mpc:
             try:
-                controller_for(config, config.scenarios[0], kind, mpc)
+                with elapsed(f"{kind} MPC{mpc}: building", enabled=not quiet):
+                    controller_for(config, config.scenarios[0], kind, mpc)
             except (PnsmpcError, LmiError) as exc:
                 raise UsageError(f"--controller {kind} --mpc {mpc}: {exc}") from exc
             except Exception as exc:  # a user's factory may raise anything
@@ -201,7 +204,7 @@ def _study(argv: Sequence[str]) -> int:
     if args.scheduler is not None:
         probe_scheduler(args.scheduler)  # an unreachable cluster is refused now, in seconds
     _notes(config)
-    _check_controllers(config)
+    _check_controllers(config, args.quiet)
     workers = DEFAULT_WORKERS if args.workers is None else args.workers
     outcome = run_study(config, out, workers=workers, scheduler=args.scheduler, chunk=args.chunk,
                         retries=args.retries, quiet=args.quiet)
