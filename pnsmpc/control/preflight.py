@@ -282,7 +282,8 @@ def check_memory(network: Network, controller: str = "centralized", discretizati
         fits = base + controller_memory(network, controller, discretization, mpc, mid).total <= limit
         lo, hi = (mid, hi) if fits else (lo, mid)
     what = "the centralized controller" if controller == "centralized" else f"controller {controller!r}"
-    raise NetworkError("mpc.N", f"expected a horizon of at most {lo} for {what} ({estimate.path} formulation, "
+    fits = f"a horizon of at most {lo}" if lo else "a network or limit where some horizon fits (N = 1 does not)"
+    raise NetworkError("mpc.N", f"expected {fits} for {what} ({estimate.path} formulation, "
                                 f"{discretization}, MPC{mpc}) of {network.n_areas} areas (it needs about "
                                 f"{_gib(base + estimate.total)}, {said}), found {N}")
 
