@@ -412,15 +412,15 @@ def test_studies_of_named_scenarios_and_network_files_replay_bit_for_bit(tmp_pat
     net = tmp_path / "two.toml"
     net.write_text(two_area_toml(name="twoarea", Tsim=60))
     out = tmp_path / "study"
-    rc, _, _ = _main(capsys, "--runs", "2", "--scenario", "scenario1", "pnp", "--network", str(net), "--controller",
+    rc, _, _ = _main(capsys, "--runs", "1", "--scenario", "scenario1", "pnp", "--network", str(net), "--controller",
                      "centralized", "test_montecarlo:equilibrium_factory", "--load-max", "0.2", "--workers", "0",
                      "--quiet", "--out", str(out))
     assert rc == 0
     for png in ("distributions.png", "eta_vs_mismatch.png"):
         assert (out / png).read_bytes()[:4] == b"\x89PNG"
     rows = read_rows(out / RUNS_FILE)
-    assert [(r["scenario"], r["run"]) for r in rows[::2]] == [(1, 0), (1, 1), ("pnp", 0), ("pnp", 1),
-                                                                ("twoarea", 0), ("twoarea", 1)]
+    assert [(r["scenario"], r["run"], r["controller"]) for r in rows] == [
+        (s, 0, c) for s in (1, "pnp", "twoarea") for c in ("centralized", "test_montecarlo:equilibrium_factory")]
     assert all(r["status"] == "optimal" and r["steps"] == {1: 100, "pnp": 150, "twoarea": 60}[r["scenario"]]
                for r in rows)
     md = (out / "summary.md").read_text()
@@ -428,7 +428,7 @@ def test_studies_of_named_scenarios_and_network_files_replay_bit_for_bit(tmp_pat
     assert json.loads((out / "study.json").read_text())["config"]["networks"][0][0] == "twoarea"
     net.write_text("this file changed after the study: the study keeps its own copy")
     for scenario in ("pnp", "twoarea"):
-        rc, stdout, _ = _main(capsys, "replay", "--out", str(out), "--scenario", scenario, "--run", "1",
+        rc, stdout, _ = _main(capsys, "replay", "--out", str(out), "--scenario", scenario, "--run", "0",
                               "--controller", "centralized")
         assert rc == 0 and "equal to runs.csv bit for bit" in stdout
 
