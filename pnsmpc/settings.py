@@ -8,14 +8,16 @@ changed at run time by pnsmpc); a caller who needs other values passes them as t
 
 from __future__ import annotations
 
+import math
+
 __all__ = [
     "ACTIVE_MULTIPLIER_TOL", "ACTIVE_SLACK_TOL", "CLARABEL_KTRATIO", "CLARABEL_MAX_ITER", "CLARABEL_TOL",
-    "CONDENSED_MAX_HORIZON", "CONDENSED_MAX_STATES", "FARKAS_FREE_TOL", "INPUT_BOUND_TOL", "LAW_CACHE_SIZE",
+    "CONDENSED_MAX_HORIZON", "CONSTRAINT_VIOLATION_TOL", "CONDENSED_MAX_STATES", "FARKAS_FREE_TOL", "INPUT_BOUND_TOL", "LAW_CACHE_SIZE",
     "MAX_LAW_TRIES", "PD_TOL", "POLISH_ACCEPT_TOL", "POLISH_ITERATIONS", "POLISH_TOL", "PSD_TOL",
     "ROWS_DENSE_BYTES", "SIGN_TOL", "SOFT_CLARABEL_TOL", "SOFT_DAQP_PRIMAL_TOL", "SOFT_PENALTY",
     "SOFT_QUADRATIC", "SOFT_VERIFIED_MAX_VARIABLES", "SPARSE_DEPENDENCE_TOL", "SPARSE_DIVERGENCE",
     "SPARSE_FEASIBILITY_TOL", "SPARSE_MAX_REFINE", "SPARSE_REFINE_TOL", "SPARSE_REGULARIZATION",
-    "SPARSE_SINGULAR_TOL", "SPARSE_SOFT_MAX_VARIABLES", "SYMMETRY_ATOL", "SYMMETRY_RTOL",
+    "SPARSE_SINGULAR_TOL", "SPARSE_SOFT_MAX_VARIABLES", "SYMMETRY_ATOL", "SYMMETRY_RTOL", "THETA_MAX_PLAUSIBLE",
     "TERMINAL_LEVEL_RTOL", "TERMINAL_ROW_REDUNDANCY_RTOL", "TIGHT_SLACK_TOL", "VERIFY_TOL",
 ]
 
@@ -123,3 +125,12 @@ SIGN_TOL = 1e-9
 #: pnsmpc.mpc.invariant: the rows c'F^m of the next m are redundant for the terminal set when
 #: their maxima over the set so far are <= their bounds * (1 + TERMINAL_ROW_REDUNDANCY_RTOL)
 TERMINAL_ROW_REDUNDANCY_RTOL = 1e-9
+
+# --------------------------------------------------------------------------- the harness
+#: a closed loop whose plant states or inputs exceed their bounds (|dtheta_i| <= theta_max_i,
+#: |u_i| <= u_max_i) by more than this (absolute) has violated a constraint: flagged in the
+#: sweep's status and counted by the Monte Carlo summary
+CONSTRAINT_VIOLATION_TOL = 1e-9
+#: a theta_max [rad] above this is stated as implausible before a run (degrees given by
+#: mistake?): the linear model's sin(dtheta) ~ dtheta is 10 % off at pi/4
+THETA_MAX_PLAUSIBLE = math.pi / 4
