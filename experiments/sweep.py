@@ -2,9 +2,10 @@
 
 ::
 
-    python -m experiments.sweep [--scenario 1 2 3] [--discretization D Dss] [--mpc full diag zero]
-                                [--network FILE.toml ...] [--controller centralized ...]
-                                [--solver qpoases] [--jobs N] [--out DIR] [--no-plots] [--quiet]
+    python -m experiments.sweep [--scenario 1 2 3 pnp | --network FILE.toml ...]
+                                [--discretization D Dss] [--mpc full diag zero]
+                                [--controller centralized ...] [--solver daqp]
+                                [--jobs N] [--out DIR] [--no-plots] [--quiet]
 
 With no arguments: the 18 experiments of the paper (3 scenarios x D/Dss x
 MPCfull/MPCdiag/MPCzero), tables printed with the paper's values beside ours. Into

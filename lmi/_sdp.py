@@ -13,7 +13,7 @@ In coordinates x = T z, u = W v (see :mod:`lmi.scaling`) the problem is::
 with Cq'Cq = Q + backoff I and Cr'Cr = R. Together the first three say
 E - E Q E - Y'RY - (AE+BY)' E^-1 (AE+BY) >= 0, i.e. (A+BK)'S(A+BK) - S <= -Q - K'RK
 multiplied by E on both sides; the input LMI says (G K E K' G')_jj <= 1, i.e.
-|g_j' K x| <= 1 on {x' S x <= 1}. V, U and the input cones are per block when Q, R
+``|g_j' K x| <= 1`` on ``{x' S x <= 1}``. V, U and the input cones are per block when Q, R
 and G are conformal with the partition. Clarabel's KKT carries a dense block per PSD
 cone, so several small cones cost far less than the textbook single (3n+m) LMI.
 """

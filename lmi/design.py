@@ -144,9 +144,9 @@ def design_terminal(
     input_constraints : (G, g), optional
         G K x <= g on the ellipsoid, G of shape (q, m).
     state_bound : array_like, shape (n,), optional
-        |x_i| <= state_bound_i (inf: none); combined with ``state_constraints``.
+        ``|x_i| <= state_bound_i`` (inf: none); combined with ``state_constraints``.
     input_bound : array_like, shape (m,), optional
-        |(K x)_j| <= input_bound_j (inf: none). Subtract any margin (e.g. for the
+        ``|(K x)_j| <= input_bound_j`` (inf: none). Subtract any margin (e.g. for the
         equilibrium input the ellipsoid is centred at) before passing it.
     structure : {"full", "block"}
         ``"block"``: S and K block-diagonal for ``partition``.

@@ -15,7 +15,7 @@ __all__ = [
 ]
 
 # --------------------------------------------------------------------------- input checks
-#: symmetry of Q, R: |M - M'| <= SYMMETRY_TOL * max(1, max|M|)
+#: symmetry of Q, R: ``|M - M'| <= SYMMETRY_TOL * max(1, max|M|)``
 SYMMETRY_TOL = 1e-10
 
 # --------------------------------------------------------------------------- certificate

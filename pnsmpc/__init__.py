@@ -1,11 +1,13 @@
 """pnsmpc: power network systems and model predictive control on CasADi.
 
-Sub-packages by concept: :mod:`pnsmpc.network` (areas, ties, scenarios, synthetic
-networks), :mod:`pnsmpc.model` (area physics, continuous model, D/Dss, plant),
-:mod:`pnsmpc.qp` (QP machinery), :mod:`pnsmpc.mpc` (the MPC problem, condensing, terminal
-ingredients), :mod:`pnsmpc.control` (the controller protocol, centralized and reference
-controllers), :mod:`pnsmpc.distributed` (local controllers), :mod:`pnsmpc.sim` (closed
-loop, metrics, results), :mod:`pnsmpc.io` (network files, atomic writes, preflight checks).
+Sub-packages by concept: :mod:`pnsmpc.network` (areas, ties, load steps, events, network
+files, scenarios, synthetic networks, the plant's imperfections), :mod:`pnsmpc.model` (area
+physics, continuous model, D/Dss, plants), :mod:`pnsmpc.qp` (QP machinery), :mod:`pnsmpc.mpc`
+(the MPC problem, condensing, terminal ingredients), :mod:`pnsmpc.control` (the controller
+protocol, the centralized condensed and sparse MPC, the AGC baseline, the refusals before
+work), :mod:`pnsmpc.distributed` (local controllers), :mod:`pnsmpc.sim` (closed loop, step
+checks, metrics, results) and :mod:`pnsmpc.io` (atomic writes). :func:`make_controller`
+(:mod:`pnsmpc.factory`) builds every controller.
 
 The usual path from a network file to a result is three lines::
 

@@ -23,30 +23,30 @@ __all__ = [
 
 # --------------------------------------------------------------------------- verification
 #: KKT verification tolerance of every answer reported "optimal": stationarity relative to
-#: max(1, max|H|) (affine laws) or to max(1, max|F theta + f|) (solver answers), primal
+#: ``max(1, max|H|)`` (affine laws) or to ``max(1, max|F theta + f|)`` (solver answers), primal
 #: feasibility and equalities absolute, multiplier signs absolute.
 VERIFY_TOL = 1e-8
-#: x(N)'S x(N) <= level * (1 + TERMINAL_LEVEL_RTOL) counts as inside the terminal ellipsoid.
+#: ``x(N)'S x(N) <= level * (1 + TERMINAL_LEVEL_RTOL)`` counts as inside the terminal ellipsoid.
 TERMINAL_LEVEL_RTOL = 1e-12
 
-#: the closed loop accepts a step's input when |u_i| <= u_max_i + INPUT_BOUND_TOL * max(1, u_max_i)
+#: the closed loop accepts a step's input when ``|u_i| <= u_max_i + INPUT_BOUND_TOL * max(1, u_max_i)``
 INPUT_BOUND_TOL = 1e-9
 
 # --------------------------------------------------------------------------- matrix checks
-#: symmetry of Q, R, S: |M - M'| <= SYMMETRY_RTOL |M'| + SYMMETRY_ATOL * max(1, max|M|)
+#: symmetry of Q, R, S: ``|M - M'| <= SYMMETRY_RTOL |M'| + SYMMETRY_ATOL * max(1, max|M|)``
 SYMMETRY_RTOL = 1e-10
 SYMMETRY_ATOL = 1e-12
-#: positive definite: min eigenvalue > PD_TOL * max(1, max|M|)
+#: positive definite: min eigenvalue ``> PD_TOL * max(1, max|M|)``
 PD_TOL = 1e-12
-#: positive semidefinite: min eigenvalue >= -PSD_TOL * max(1, max|M|)
+#: positive semidefinite: min eigenvalue ``>= -PSD_TOL * max(1, max|M|)``
 PSD_TOL = 1e-9
 
 # --------------------------------------------------------------------------- condensed QP: active sets
-#: a solver multiplier marks its row active when |lambda| > ACTIVE_MULTIPLIER_TOL * max(1, max|lambda|)
+#: a solver multiplier marks its row active when ``|lambda| > ACTIVE_MULTIPLIER_TOL * max(1, max|lambda|)``
 ACTIVE_MULTIPLIER_TOL = 1e-9
-#: ... and the row's slack is <= ACTIVE_SLACK_TOL * (1 + |b0|) (b0: the row's constant bound)
+#: ... and the row's slack is ``<= ACTIVE_SLACK_TOL * (1 + |b0|)`` (``b0``: the row's constant bound)
 ACTIVE_SLACK_TOL = 1e-6
-#: second guess: every row with slack <= TIGHT_SLACK_TOL * (1 + |b0|)
+#: second guess: every row with slack ``<= TIGHT_SLACK_TOL * (1 + |b0|)``
 TIGHT_SLACK_TOL = 1e-7
 #: affine laws kept in the LRU cache, and how many of them are tried before the solver
 LAW_CACHE_SIZE = 8
@@ -57,26 +57,26 @@ ROWS_DENSE_BYTES = 8 * 2**20
 
 # --------------------------------------------------------------------------- sparse QP
 # (pnsmpc.qp.sparse_box: the Schur dual active-set method on one LDL' factorization)
-#: relative regularization of the LDL' factorization of K0 = [[H, C'], [C, 0]]: +-delta I with
-#: delta = SPARSE_REGULARIZATION * max(1, max|K0|) (removed by iterative refinement)
+#: relative regularization of the LDL' factorization of ``K0 = [[H, C'], [C, 0]]``: ``+-delta I`` with
+#: ``delta = SPARSE_REGULARIZATION * max(1, max|K0|)`` (removed by iterative refinement)
 SPARSE_REGULARIZATION = 1e-12
-#: iterative refinement stops at the backward error max|K0 y - rhs| <= SPARSE_REFINE_TOL *
-#: max(1, max|rhs|, ||K0||_inf max|y|), after SPARSE_MAX_REFINE steps, or when a step no
-#: longer reduces the residual
+#: iterative refinement stops at the backward error ``max|K0 y - rhs| <= SPARSE_REFINE_TOL *
+#: max(1, max|rhs|, ||K0||_inf max|y|)``, after ``SPARSE_MAX_REFINE`` steps, or when a step
+#: does not reduce the residual
 SPARSE_REFINE_TOL = 1e-14
 SPARSE_MAX_REFINE = 6
-#: K0 is refused as singular when a test solve leaves a residual above SPARSE_SINGULAR_TOL *
-#: max(1, max|rhs|) (a regular one leaves rounding level: 5.6e-8 at 131 000 unknowns)
+#: ``K0`` is refused as singular when a test solve leaves a residual above ``SPARSE_SINGULAR_TOL *
+#: max(1, max|rhs|)`` (a regular one leaves rounding level: 5.6e-8 at 131 000 unknowns)
 SPARSE_SINGULAR_TOL = 1e-6
 #: a bound counts as violated above SPARSE_FEASIBILITY_TOL (absolute; kept below VERIFY_TOL)
 SPARSE_FEASIBILITY_TOL = 1e-10
 #: an added bound is a combination of the working set when its Schur pivot is below
 #: SPARSE_DEPENDENCE_TOL times its diagonal entry of K0^-1
 SPARSE_DEPENDENCE_TOL = 1e-8
-#: the iterations stop ("diverged") when a multiplier exceeds SPARSE_DIVERGENCE * max(1, max|g|)
+#: the iterations stop ("diverged") when a multiplier exceeds ``SPARSE_DIVERGENCE * max(1, max|g|)``
 SPARSE_DIVERGENCE = 1e12
-#: a Farkas certificate's C'nu counts as zero on the unbounded entries below
-#: FARKAS_FREE_TOL * max|C'nu|
+#: a Farkas certificate's ``C'nu`` counts as zero on the unbounded entries below
+#: ``FARKAS_FREE_TOL * max|C'nu|``
 FARKAS_FREE_TOL = 1e-12
 #: the centralized controller is the condensed one up to this many states and this horizon
 #: (pnsmpc.control.sparse.choose_formulation); larger zero-terminal problems are sparse
@@ -87,19 +87,19 @@ CONDENSED_MAX_HORIZON = 30
 #: exact L1 penalty rho on the slacks of the soft QP (above the largest multiplier of P^N
 #: the soft problem has the solution of P^N whenever P^N is feasible)
 SOFT_PENALTY = 1e6
-#: ... plus c/2 |slack|^2 with c = SOFT_QUADRATIC * max(1, max|H|): zero slope at zero
+#: ... plus ``c/2 |slack|^2`` with ``c = SOFT_QUADRATIC * max(1, max|H|)``: zero slope at zero
 #: slack (exactness kept), a strictly convex soft QP
 SOFT_QUADRATIC = 1.0
 #: primal feasibility tolerance of DAQP's own soft rows (:mod:`pnsmpc.qp.soft_daqp`; absolute,
-#: in the rows' units; DAQP's default 1e-6 left one of 200 scenario-2 answers at a KKT
-#: residual of 7e-7 > VERIFY_TOL)
+#: in the rows' units; DAQP's default 1e-6 can leave an answer at a KKT residual above
+#: ``VERIFY_TOL``)
 SOFT_DAQP_PRIMAL_TOL = 1e-10
 #: DAQP's verified soft rows up to this many soft variables (z and slacks; dense laws and
 #: data); above, Clarabel (pnsmpc.qp.soft.SparseSoftQp)
 SOFT_VERIFIED_MAX_VARIABLES = 2000
 #: the sparse MPC's soft re-solve (Clarabel) runs up to this many soft variables (z, state-bound
-#: and terminal slacks); above, a step without an optimum shifts the previous plan. Measured,
-#: one thread: 0.5 s at 10 700 (100 areas, N = 15), 18-21 s at 107 000 (1000 areas)
+#: and terminal slacks); above, a step without an optimum shifts the previous plan. The cost of
+#: the re-solve grows with the size: ``python -m benchmarks.sparse_active`` measures it
 SPARSE_SOFT_MAX_VARIABLES = 20000
 
 # --------------------------------------------------------------------------- Clarabel (SOCP)
@@ -113,7 +113,7 @@ CLARABEL_MAX_ITER = 200
 
 # --------------------------------------------------------------------------- SOCP polishing
 #: Newton on the active-set KKT equations stops at this residual (stationarity relative to
-#: 1 + max|F theta|, equalities absolute, ellipsoid relative to level) ...
+#: ``1 + max|F theta|``, equalities absolute, ellipsoid relative to level) ...
 POLISH_TOL = 1e-12
 POLISH_ITERATIONS = 20
 #: ... and its point is accepted when the residual is <= POLISH_ACCEPT_TOL and every slack
@@ -122,15 +122,15 @@ POLISH_ACCEPT_TOL = 1e-10
 SIGN_TOL = 1e-9
 
 # --------------------------------------------------------------------------- tube MPC terminal set
-#: pnsmpc.mpc.invariant: the rows c'F^m of the next m are redundant for the terminal set when
+#: :mod:`pnsmpc.mpc.invariant`: the rows ``c'F^m`` of the next m are redundant for the terminal set when
 #: their maxima over the set so far are <= their bounds * (1 + TERMINAL_ROW_REDUNDANCY_RTOL)
 TERMINAL_ROW_REDUNDANCY_RTOL = 1e-9
 
 # --------------------------------------------------------------------------- the harness
-#: a closed loop whose plant states or inputs exceed their bounds (|dtheta_i| <= theta_max_i,
-#: |u_i| <= u_max_i) by more than this (absolute) has violated a constraint: flagged in the
+#: a closed loop whose plant states or inputs exceed their bounds (``|dtheta_i| <= theta_max_i``,
+#: ``|u_i| <= u_max_i``) by more than this (absolute) has violated a constraint: flagged in the
 #: sweep's status and counted by the Monte Carlo summary
 CONSTRAINT_VIOLATION_TOL = 1e-9
 #: a theta_max [rad] above this is stated as implausible before a run (degrees given by
-#: mistake?): the linear model's sin(dtheta) ~ dtheta is 10 % off at pi/4
+#: mistake?): the linear model's ``sin(dtheta) ~ dtheta`` is 10 % off at pi/4
 THETA_MAX_PLAUSIBLE = math.pi / 4

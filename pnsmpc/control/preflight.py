@@ -39,7 +39,7 @@ __all__ = ["LOAD_LEVEL_MAX", "LOCAL_SHAPES", "MemoryEstimate", "check_memory", "
            "trajectory_bytes"]
 
 LOAD_LEVEL_MAX = 1e6
-"""Largest |load_step.level| [p.u.]: squared deviations over a run stay far from overflow."""
+"""Largest ``|load_step.level|`` [p.u.]: squared deviations over a run stay far from overflow."""
 
 RATE_CHECK = 1e6
 """Areas whose largest rate times Ts exceeds this are discretized alone in the check."""

@@ -6,10 +6,8 @@ Area i's rows of the model are::
 
 For the continuous model and for the ``Dss`` discretization only the angle column
 (``THETA``) of each ``A_ij`` is nonzero; ``D`` couples every area to every other and has no
-partitioned form. Storage and assembly are O(M + E).
+partitioned form. Storage and assembly are O(M + E). For example:
 
-Examples
---------
 >>> import pnsmpc
 >>> from pnsmpc.model.partitioned import PartitionedModel
 >>> net = pnsmpc.load_scenario("scenario1")

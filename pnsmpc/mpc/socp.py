@@ -15,6 +15,8 @@ followed by a full KKT check (signs of lam and mu, all slacks).  The polished po
 exact to ~1e-12.  Clarabel's point (``Solved`` or ``AlmostSolved``) is only the start of the
 polish: when polishing fails, no point is returned (the controller falls back and says so).
 The level may change from one solve to the next (a distributed controller's local levels).
+Why the relaxation's optimum is the optimum when it lies in X_f, and why the ellipsoid is
+active otherwise: ``docs/theory/ellipsoid_socp.md``.
 """
 
 from __future__ import annotations
@@ -170,7 +172,7 @@ class CondensedSolver:
     ----------
     condensed : CondensedQp
     solver : str
-        The QP plugin (``"auto"``: :data:`~pnsmpc.settings.DEFAULT_QP_SOLVER`).
+        The QP solver, ``"auto"`` or ``"daqp"`` (DAQP, :data:`pnsmpc.qp.backend.QP_SOLVER`).
     tol, cache_size, max_law_tries
         Of the :class:`~pnsmpc.qp.verified.VerifiedQpSolver`.
     """

@@ -4,12 +4,12 @@ Thin glue: it turns the per-area benchmark data into the generic problem of
 :func:`lmi.design_terminal`. State i of area a is ``x[4a + i]`` with i = 0 the angle
 deviation dtheta; area a has one input (dPref).
 
-Constraints used (what reproduces the benchmark, found against the reference
-``dataSim.mat`` files): |dtheta_a| <= theta_max_a on the ellipsoid {x'Sx <= 1} and
-|(K x)_a| <= u_max_a - input_margin_a. The benchmark's MPCfull S equals the discrete
-Riccati solution of (A, B, Q, R) (relative difference ~1e-8), i.e. the design's
-constraints are all inactive there (on the Riccati ellipsoid max |dtheta| ~ 0.03-0.04
-against 0.1, max |K_a x| <= 0.17 against u_max - max|dP_L| >= 0.27), and the MPCdiag S
+Constraints used (what reproduces the benchmark's reference ``dataSim.mat`` files):
+``|dtheta_a| <= theta_max_a`` on the ellipsoid ``{x'Sx <= 1}`` and
+``|(K x)_a| <= u_max_a - input_margin_a``. The benchmark's MPCfull S equals the discrete
+Riccati solution of (A, B, Q, R) (relative difference about 1e-8), i.e. the design's
+constraints are all inactive there (on the Riccati ellipsoid ``max |dtheta|`` is 0.03-0.04
+against 0.1, ``max |K_a x| <= 0.17`` against ``u_max - max|dP_L| >= 0.27``), and the MPCdiag S
 is likewise the constraint-free block-diagonal optimum. Hence the default margin
 (zero) and any margin up to the largest load of the scenario give the same S.
 """
@@ -50,14 +50,14 @@ def design_terminal_ingredients(
     Q : ndarray, shape (4M, 4M)
     R : ndarray, shape (M, M)
     theta_max : ndarray, shape (M,)
-        Bound on |dtheta| of each area (state 4a).
+        Bound on ``|dtheta|`` of each area (state 4a).
     u_max : ndarray, shape (M,)
-        Input bound |dPref_a| <= u_max_a.
+        Input bound ``|dPref_a| <= u_max_a``.
     structure : {"full", "diag"}
         ``"diag"``: S and K block-diagonal with 4 states and 1 input per area.
     input_margin : ndarray, shape (M,), optional
         Subtracted from ``u_max`` for the bound on K x over the ellipsoid, to leave room
-        for the equilibrium input u^O = dP_L (pass max |dP_L| of the scenario); default
+        for the equilibrium input ``u^O = dP_L`` (pass ``max |dP_L|`` of the scenario); default
         zero, which reproduces the benchmark (its input constraints are inactive).
 
     Returns
@@ -96,9 +96,9 @@ def design_terminal_ingredients(
 def terminal_design(network: Network, model, mpc: str) -> TerminalDesign | None:
     """The certified terminal ingredients of ``mpc`` for this network (None for ``"zero"``).
 
-    The ellipsoid is centred at x^O(dP_L) and the auxiliary law is u = u^O + K (x - x^O), so
-    each area's input bound leaves room for the largest |u^O| = |dP_L| of the run: the input
-    margin is each area's largest |dP_L| over ``network.load_profile()``. (It does not change
+    The ellipsoid is centred at ``x^O(dP_L)`` and the auxiliary law is ``u = u^O + K (x - x^O)``,
+    so each area's input bound leaves room for the largest ``|u^O| = |dP_L|`` of the run: the
+    input margin is each area's largest ``|dP_L|`` over ``network.load_profile()``. (It does not change
     the benchmark's S, whose design constraints are all inactive.)
 
     Parameters

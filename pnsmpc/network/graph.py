@@ -4,10 +4,8 @@ A :class:`CouplingGraph` is built once, in O(M + E) time, and answers neighbour 
 in O(degree). Positions are the state order of the network: the area at position ``i``
 owns states ``4i .. 4i+3`` and input ``i``. A graph is immutable: :meth:`add_area`,
 :meth:`remove_area` and :meth:`subgraph` return new graphs (the areas keep their relative
-order, so positions after a removed area shift down by one).
+order, so positions after a removed area shift down by one). For example:
 
-Examples
---------
 >>> g = CouplingGraph([1, 2, 3], [(1, 2, 4.0), (2, 3, 2.0)])
 >>> g.neighbours(g.index(2))
 ((0, 4.0), (2, 2.0))

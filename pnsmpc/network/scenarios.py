@@ -1,6 +1,6 @@
 """The three scenarios of the HYCON2 PNS benchmark, and the plug-and-play run ``pnp``, shipped as package data.
 
-``pnp`` (issue 12) is scenario 1 from t = 0, area 5 joining at t = 50 (scenario 2's
+``pnp`` is scenario 1 from t = 0, area 5 joining at t = 50 (scenario 2's
 topology) and area 4 leaving at t = 100 (scenario 3's), Tsim = 150; see
 ``pnsmpc/network/data/pnp.toml`` and :mod:`pnsmpc.network.events`.
 """

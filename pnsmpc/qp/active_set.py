@@ -36,10 +36,10 @@ class AffineLaw:
     ----------
     W : tuple of int
         The active one-sided rows (the cache's key).
-    Pc : ndarray, shape (nz + ne + r + |W|, nth + 1)
+    Pc : ndarray, shape (nz + ne + r + len(W), nth + 1)
         Rows ``[z; nu; slack of every row; lam_W]`` as affine maps of theta1 = (theta, 1).
     res_bound : float
-        Max-norm of the law's KKT residual matrix (stationarity relative to max(1, max|H|),
+        Max-norm of the law's KKT residual matrix (stationarity relative to ``max(1, max|H|)``,
         equalities): the residual at theta is at most ``res_bound * max|theta1|``.
     source, sign : ndarray
         Constraint (bound j < nz, general row nz + i) and side of each row of W, which place

@@ -310,11 +310,12 @@ class ParametricQp:
     def kkt_residual(self, theta, z, lam_x, lam_a) -> float:
         """Worst KKT residual at (z, lam_x, lam_a) in CasADi's convention.
 
-        Stationarity ``H z + g + lam_x + [A; Aeq]' lam_a`` relative to max(1, max|g|),
-        g = F theta + f; primal feasibility of bounds, rows and equalities (absolute); sign
+        Stationarity ``H z + g + lam_x + [A; Aeq]' lam_a`` relative to ``max(1, max|g|)``,
+        ``g = F theta + f``; primal feasibility of bounds, rows and equalities (absolute); sign
         and complementarity: a positive multiplier only on an active upper side, a negative
-        one only on an active lower side (|multiplier * gap| relative to max(1, max|multiplier|),
-        i.e. the gap of the sides that carry the largest multipliers, in constraint units).
+        one only on an active lower side (``|multiplier * gap|`` relative to
+        ``max(1, max|multiplier|)``, i.e. the gap of the sides that carry the largest
+        multipliers, in constraint units).
         """
         g = self.gradient(theta)
         ng = self.ng

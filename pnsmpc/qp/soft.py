@@ -7,10 +7,11 @@ row's two sides)::
     min  1/2 z'H z + g'z + sum_i (rho s_i + c/2 s_i^2)
     s.t. E z = e,   lo - s <= G z <= hi + s,   s >= 0,   lb <= z <= ub
 
-The quadratic part has zero slope at s = 0, so for rho above the largest multiplier the soft
-problem has the solution of the QP whenever the QP is feasible (an exact penalty); it makes
-the soft problem strictly convex in s. The bounds and E stay hard, so it is feasible
-whenever they are, and its z keeps them. For the MPC the input bounds (and, in the sparse
+For rho above the largest multiplier of the QP the soft problem has the solution of the QP
+whenever the QP is feasible (an exact penalty; the quadratic part, with zero slope at s = 0,
+makes it strictly convex in s). The bounds and E stay hard, so it is feasible whenever they
+are, and its z keeps them. The argument and the certificate of infeasibility are in
+``docs/theory/soft_resolve.md``. For the MPC the input bounds (and, in the sparse
 formulation, the dynamics) stay hard; the state bounds and x(N) = xO are soft; for the
 ellipsoidal terminal the ellipsoid is dropped (its cost S is kept).
 
@@ -55,7 +56,7 @@ __all__ = ["SoftQp", "SoftSolution", "SparseSoftQp", "soft_quadratic", "soften"]
 
 
 def soft_quadratic(H) -> float:
-    """c of the slacks' c/2 |s|^2: :data:`pnsmpc.settings.SOFT_QUADRATIC` * max(1, max|H|)."""
+    """c of the slacks' ``c/2 |s|^2``: :data:`pnsmpc.settings.SOFT_QUADRATIC` ``* max(1, max|H|)``."""
     return SOFT_QUADRATIC * max(1.0, float(abs(H).max()))
 
 
@@ -63,7 +64,7 @@ def soften(qp: ParametricQp, rho: float, quadratic: float) -> ParametricQp:
     """The soft version of ``qp`` as a ParametricQp in v = (z, s, t) (the module's problem).
 
     One slack s_i per general row (shared by its two sides), one t_j per equality;
-    ``quadratic`` is c of the slacks' c/2 |(s, t)|^2.
+    ``quadratic`` is c of the slacks' ``c/2 |(s, t)|^2``.
     """
     rows, nz, ng, ne = qp.rows, qp.nz, qp.ng, qp.ne
     nb = rows.n_bound

@@ -14,9 +14,8 @@ goes to the side it is active on (> 0: the upper side ``a_i'z - s_i <= ub_i``, <
 side); the bound s_i >= 0 carries ``min(0, |lam_i| - rho - c s_i)`` (zero for a free slack
 by stationarity in s_i, its residual left to the check).
 
-Each solve starts cold (every row inactive): on scenario 2 this took 50-260 DAQP iterations
-and 0.6-2.4 ms in all, where warm starts from earlier answers (DAQP's own or the most similar
-question's) took more iterations (``python -m benchmarks.soft``).
+Each solve starts cold (every row inactive); ``python -m benchmarks.soft`` measures these
+steps. The soft problem and why it is exact: ``docs/theory/soft_resolve.md``.
 """
 
 from __future__ import annotations
