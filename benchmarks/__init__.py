@@ -3,13 +3,17 @@
 ::
 
     python -m benchmarks [--quick] [--out DIR] [--sizes 5 10 20 50 100 ...]
-                                [--topologies ring_chords grid] [--cases ...] [--budget S]
-                                [--scenarios 1 2 3] [--no-sweep] [--no-scaling]
+                         [--topologies ring_chords grid] [--cases ...] [--budget S]
+                         [--scenarios 1 2 3] [--no-sweep] [--no-scaling] [--docs [DIR]]
 
 Writes into ``--out`` (default ``results/bench``): ``bench.json`` (everything, with the
 machine description), ``bench.md`` (the Markdown tables printed on the terminal),
 ``mpc_times.png`` (per-step times of the controllers per scenario/variant) and
-``scaling.png`` (log-log with fitted growth exponents).
+``scaling.png`` (log-log with fitted growth exponents). ``--docs`` also writes the tables and
+figures as the documentation's generated page (``docs/performance/harness.md`` with
+``mpc_times.png``, ``scaling.png`` and ``bench.json``, :func:`benchmarks.report.write_docs`),
+stamped with the command, the commit, the date and the machine. How to run the benchmarks and
+where their results go: ``benchmarks/README.md``.
 
 Sections and the module of each concern:
 

@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import shlex
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from benchmarks import scaling
+from benchmarks import ROOT, scaling
+
+DOCS_FOLDER = ROOT / "docs" / "performance"
+"""Where ``--docs`` writes the generated page and its figures by default."""
 
 __all__ = ["build_parser", "main"]
 
@@ -25,6 +30,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seconds per scaling case (the case is killed and recorded as skipped after)")
     ap.add_argument("--no-sweep", action="store_true")
     ap.add_argument("--no-scaling", action="store_true")
+    ap.add_argument("--docs", nargs="?", type=Path, const=DOCS_FOLDER, default=None, metavar="DIR",
+                    help="also write the tables and figures as the documentation's generated page "
+                         "(DIR/harness.md, stamped with the command, commit, date and machine; "
+                         f"default DIR: {DOCS_FOLDER.relative_to(ROOT)} of this checkout)")
     return ap
 
 
@@ -43,6 +52,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from benchmarks.run import run_bench
 
     ap = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = ap.parse_args(argv)
     scen = _scenarios(ap, args.scenarios or ["1", "2", "3"])
     sizes = args.sizes or list(scaling.DEFAULT_SIZES)
@@ -53,8 +63,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     report = run_bench(args.out, quick=args.quick, scenarios=scen, sizes=sizes,
                        topologies=args.topologies or list(scaling.DEFAULT_TOPOLOGIES), cases=cases,
                        budget=args.budget, sweep=not args.no_sweep, with_scaling=not args.no_scaling,
-                       log=lambda s: print(s, flush=True))
+                       log=lambda s: print(s, flush=True), command=shlex.join(["python", "-m", "benchmarks", *argv]))
     print()
     print(markdown(report))
     print(f"\nwrote {args.out}/bench.json, bench.md, mpc_times.png" + (", scaling.png" if report["scaling"] else ""))
+    if args.docs is not None:
+        from benchmarks.report import write_docs
+
+        written = write_docs(report, args.out, args.docs, report["command"])
+        print(f"wrote {', '.join(str(p) for p in written)}")
     return 0

@@ -1,6 +1,6 @@
 """Build time and memory of the condensed controller (:class:`~pnsmpc.control.centralized.CentralizedMpc`).
 
-Issue 10 target: at M = 100 the condensed controller builds in at most 3 s and 300 MB. Per
+Target: at M = 100 the condensed controller builds in at most 3 s and 300 MB. Per
 case (synthetic network, seed 0, Dss model, MPCzero with the network's defaults) one fresh
 child interpreter measures, so that cases do not share the allocator's memory:
 

@@ -34,7 +34,8 @@ def _version(module: str) -> str | None:
 
 
 def machine_info() -> dict:
-    """CPU, core count, platform, versions of the numerical stack, load average, git commit."""
+    """CPU, core count, platform, versions of the numerical stack, load average, git commit
+(``git_dirty``: the work tree had uncommitted changes to tracked files)."""
     info = {"platform": platform.platform(), "cpu_model": _cpu_model(), "cpu_count": os.cpu_count(),
             "python": platform.python_version(), "loadavg_start": list(os.getloadavg())}
     for module in ("casadi", "numpy", "scipy", "cvxpy", "clarabel", "qdldl"):
@@ -43,6 +44,9 @@ def machine_info() -> dict:
     try:
         info["git_commit"] = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                                             text=True, timeout=10).stdout.strip() or None
+        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                                capture_output=True, text=True, timeout=10)
+        info["git_dirty"] = bool(status.stdout.strip()) if status.returncode == 0 else None
     except (OSError, subprocess.SubprocessError):
-        info["git_commit"] = None
+        info["git_commit"] = info["git_dirty"] = None
     return info

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime
 import json
 import os
 import time
@@ -56,8 +57,12 @@ def _mpc_sections(report: dict, scenarios, discretizations, terminals, steps, lo
 def run_bench(out: Path, *, quick: bool = False, scenarios: Sequence[str] = ("scenario1", "scenario2", "scenario3"),
               sizes: Sequence[int] = scaling.DEFAULT_SIZES, topologies: Sequence[str] = scaling.DEFAULT_TOPOLOGIES,
               budget: float = scaling.DEFAULT_BUDGET, cases: Sequence[str] = scaling.DEFAULT_CASES,
-              sweep: bool = True, with_scaling: bool = True, log: Callable[[str], None] = print) -> dict:
-    """Run the sections (``quick``: :data:`QUICK` replaces the sizes, scenarios and cases) and write the outputs."""
+              sweep: bool = True, with_scaling: bool = True, log: Callable[[str], None] = print,
+              command: str | None = None) -> dict:
+    """Run the sections (``quick``: :data:`QUICK` replaces the sizes, scenarios and cases) and write the outputs.
+
+    ``command`` is recorded as the run's command line (default ``python -m benchmarks [--quick]``).
+    """
     t_start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     discretizations, steps, terminals, Tsim = ("D", "Dss"), None, TERMINALS, scaling.SCALING_TSIM
@@ -66,7 +71,10 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: Sequence[str] = ("sc
                                                                           "terminals"))
         sizes, topologies, budget, cases, Tsim = (QUICK[k] for k in ("sizes", "topologies", "budget", "cases", "Tsim"))
         sweep = False
-    report: dict = {"command": "python -m benchmarks" + (" --quick" if quick else ""), "quick": quick,
+    if command is None:
+        command = "python -m benchmarks" + (" --quick" if quick else "")
+    report: dict = {"command": command, "quick": quick,
+                    "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
                     "machine": machine_info(), "mpc": [], "lmi": []}
     _mpc_sections(report, scenarios, discretizations, terminals, steps, log)
     report["sweep"] = run_sweep() if sweep else {"skipped": "skipped: --quick / --no-sweep"}

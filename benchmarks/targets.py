@@ -1,4 +1,4 @@
-"""The speed targets of issues 6 and 10, evaluated on one run's figures (never asserted)."""
+"""The speed targets of the harness (per-step time, ratio to cvxpy + Clarabel, M = 100 and 1000 figures), evaluated on one run's figures (never asserted)."""
 
 from __future__ import annotations
 
