@@ -22,7 +22,8 @@ def quick_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench")
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    proc = subprocess.run([sys.executable, "-m", "benchmarks", "--quick", "--out", str(out)], cwd=tmp_path_factory.getbasetemp(),
+    proc = subprocess.run([sys.executable, "-m", "benchmarks", "--quick", "--out", str(out), "--docs", str(out / "docs")],
+                          cwd=tmp_path_factory.getbasetemp(),
                           env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     return out, proc.stdout
@@ -40,6 +41,22 @@ def test_outputs_exist(quick_run):
         assert (out / name).read_bytes()[:8] == PNG
     assert "| scenario | disc | MPC |" in stdout
     assert "| scenario | disc | MPC |" in (out / "bench.md").read_text()
+
+
+def test_docs_page(quick_run):
+    """--docs writes the generated page with its stamp and the figures it shows, headings from ##."""
+    out, _ = quick_run
+    docs = out / "docs"
+    page = (docs / "harness.md").read_text()
+    for stamp in ("- Command: `python -m benchmarks --quick --out ", "--docs ", "- Commit: `", "- Date: 20",
+                  "- Machine: ", "- Load average: "):
+        assert stamp in page, stamp
+    assert "```{note}" in page  # the quick mode says so
+    headings = [line for line in page.splitlines() if line.startswith("#")]
+    assert headings[0] == "## The harness run" and all(h.startswith(("## ", "### ")) for h in headings)
+    for name in ("mpc_times.png", "scaling.png"):
+        assert f"]({name})" in page and (docs / name).read_bytes()[:8] == PNG
+    assert json.loads((docs / "bench.json").read_text())["quick"] is True
 
 
 def test_json_well_formed(quick_run):
