@@ -74,7 +74,7 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: Sequence[str] = ("sc
     if command is None:
         command = "python -m benchmarks" + (" --quick" if quick else "")
     report: dict = {"command": command, "quick": quick,
-                    "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+                    "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
                     "machine": machine_info(), "mpc": [], "lmi": []}
     _mpc_sections(report, scenarios, discretizations, terminals, steps, log)
     report["sweep"] = run_sweep() if sweep else {"skipped": "skipped: --quick / --no-sweep"}

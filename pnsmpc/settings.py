@@ -35,6 +35,7 @@ INPUT_BOUND_TOL = 1e-9
 # --------------------------------------------------------------------------- matrix checks
 #: symmetry of Q, R, S: ``|M - M'| <= SYMMETRY_RTOL |M'| + SYMMETRY_ATOL * max(1, max|M|)``
 SYMMETRY_RTOL = 1e-10
+#: ... the absolute part of that symmetry test
 SYMMETRY_ATOL = 1e-12
 #: positive definite: min eigenvalue ``> PD_TOL * max(1, max|M|)``
 PD_TOL = 1e-12
@@ -50,6 +51,7 @@ ACTIVE_SLACK_TOL = 1e-6
 TIGHT_SLACK_TOL = 1e-7
 #: affine laws kept in the LRU cache, and how many of them are tried before the solver
 LAW_CACHE_SIZE = 8
+#: ... the cached affine laws tried at a step before the solver runs
 MAX_LAW_TRIES = 3
 #: the one-sided rows of a parametric QP are formed as dense matrices when these take at most
 #: this many bytes (fewer numpy calls per QP step), else kept as an index map (no copies)
@@ -64,6 +66,7 @@ SPARSE_REGULARIZATION = 1e-12
 #: max(1, max|rhs|, ||K0||_inf max|y|)``, after ``SPARSE_MAX_REFINE`` steps, or when a step
 #: does not reduce the residual
 SPARSE_REFINE_TOL = 1e-14
+#: ... the most refinement steps per solve
 SPARSE_MAX_REFINE = 6
 #: ``K0`` is refused as singular when a test solve leaves a residual above ``SPARSE_SINGULAR_TOL *
 #: max(1, max|rhs|)`` (a regular one leaves rounding level: 5.6e-8 at 131 000 unknowns)
@@ -81,6 +84,7 @@ FARKAS_FREE_TOL = 1e-12
 #: the centralized controller is the condensed one up to this many states and this horizon
 #: (pnsmpc.control.sparse.choose_formulation); larger zero-terminal problems are sparse
 CONDENSED_MAX_STATES = 40
+#: ... and the longest horizon of the condensed formulation (terminal "zero")
 CONDENSED_MAX_HORIZON = 30
 
 # --------------------------------------------------------------------------- soft re-solve
@@ -108,17 +112,21 @@ SPARSE_SOFT_MAX_VARIABLES = 20000
 CLARABEL_TOL = 1e-12
 #: ... for the soft re-solve and its phase-1 LP
 SOFT_CLARABEL_TOL = 1e-10
+#: Clarabel's ``tol_ktratio`` (both problems)
 CLARABEL_KTRATIO = 1e-10
+#: Clarabel's iteration limit (both problems)
 CLARABEL_MAX_ITER = 200
 
 # --------------------------------------------------------------------------- SOCP polishing
 #: Newton on the active-set KKT equations stops at this residual (stationarity relative to
 #: ``1 + max|F theta|``, equalities absolute, ellipsoid relative to level) ...
 POLISH_TOL = 1e-12
+#: ... after at most this many Newton steps
 POLISH_ITERATIONS = 20
 #: ... and its point is accepted when the residual is <= POLISH_ACCEPT_TOL and every slack
 #: and multiplier is >= -SIGN_TOL (absolute)
 POLISH_ACCEPT_TOL = 1e-10
+#: ... the sign tolerance of that acceptance test (absolute)
 SIGN_TOL = 1e-9
 
 # --------------------------------------------------------------------------- tube MPC terminal set

@@ -159,11 +159,8 @@ def discretize(model: ContinuousModel, scheme: str, Ts: float = 1.0) -> Discrete
     -----
     ``"D"`` is the exact zero-order hold of the whole network, dense by nature: one
     ``scipy.linalg.expm`` of the ``(n + 2M) x (n + 2M)`` augmented matrix, O(n^3) time and
-    O(n^2) memory (n = 4M states). Measured with ``python -m benchmarks.model`` on a
-    shared 2-core machine under heavy load (load average about 11): 0.9-1.8 s and a peak
-    RSS of about 105 MB at M = 100 (66 MB of it the imports), 4.8-5.8 s and 187 MB at
-    M = 200; at M = 1000 the augmented matrix alone is 6000 x 6000 (288 MB) and O(n^3)
-    predicts about 125 times the time of M = 200 (not measured). The dense ``A``, ``B``,
+    O(n^2) memory (n = 4M states); at M = 1000 the augmented matrix alone is 6000 x 6000
+    (288 MB). ``python -m benchmarks.model --D-max M`` measures it. The dense ``A``, ``B``,
     ``L`` are the result.
     ``"Dss"`` costs one small exponential per area over its own states, its two inputs and
     its neighbours' angle columns: O(M + E) time and memory (:func:`dss_partition`); its
