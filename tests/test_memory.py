@@ -62,7 +62,7 @@ print(json.dumps(peaks))
 """
 
 CASES = [  # (controller, mpc, areas, horizon): three sizes of each formulation, in order of size
-    ("centralized", "full", 4, 60), ("centralized", "zero", 60, 40), ("admm", "zero", 4, 90),
+    ("centralized", "full", 4, 60), ("centralized", "zero", 60, 40), ("admm", "zero", 4, 60),
     ("centralized", "full", 4, 90), ("centralized", "zero", 10, 400), ("admm", "zero", 7, 80),
     ("centralized", "full", 4, 130), ("centralized", "zero", 100, 40), ("admm", "zero", 4, 120),
 ]
@@ -88,8 +88,7 @@ def test_local_shapes_are_the_built_controllers():
     net = dataclasses.replace(pnsmpc.load_scenario("scenario2"), mpc=pnsmpc.MpcSettings(N=12))
     for kind, mpc in (("decentralized", "zero"), ("jacobi", "zero"), ("admm", "zero"), ("pnp-dempc", "diag")):
         ctrl = pnsmpc.make_controller(net, "Dss", mpc, controller=kind)
-        built = [(a.solver.qp.nz, a.solver.qp.nth) if kind == "pnp-dempc" else
-                 (a.solver.qp.H.shape[0], a.solver.qp.F.shape[1])
+        built = [(a.solver.condensed.qp.nz, a.solver.condensed.qp.nth)
                  for a in (ctrl.local.values() if kind == "pnp-dempc" else ctrl.areas)]
         assert built == [LOCAL_SHAPES[kind](12, len(net.neighbours(i))) for i in range(net.n_areas)], kind
 

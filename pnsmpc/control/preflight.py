@@ -190,19 +190,20 @@ def _sparse(network: Network, N: int, dense_A: bool, ellipsoid: bool) -> MemoryE
 
 
 LOCAL_SHAPES = {  # kind: (decision entries, parameter entries) of a local QP, N steps, area of degree d
-    "decentralized": lambda N, d: (N, 6),
+    "decentralized": lambda N, d: (N, 5 + N),
     "jacobi": lambda N, d: (N, 5 + d * N),
     "admm": lambda N, d: (N + d * (N - 1), 4 + (d + 1) * N),
     "pnp-dempc": lambda N, d: (N, 5),
 }
-"""The local QP of each area (:mod:`pnsmpc.distributed.local_qp`; pnp-dempc's tube QP): its
-decision ``y`` (the area's inputs; ADMM: and its copies of the neighbours' angles) and its
-parameter ``p`` (state and load; Jacobi: the neighbours' plans; ADMM: consensus targets and
-duals). Checked against the built controllers by ``tests/test_memory.py``."""
+"""The condensed local QP of each area (:func:`pnsmpc.distributed.common.local_problem`;
+pnp-dempc's tube QP): its decision (the area's inputs; ADMM: and its copies of the neighbours'
+angles) and its parameter (state and load; decentralized: its tie flow held over the horizon;
+Jacobi: the neighbours' plans; ADMM: consensus targets and duals). Checked against the built
+controllers by ``tests/test_memory.py``."""
 
 
 def _local(network: Network, N: int, kind: str, zero: bool) -> MemoryEstimate:
-    """One :class:`~pnsmpc.distributed.local_qp.LocalSolver` per area."""
+    """One :class:`~pnsmpc.mpc.socp.CondensedSolver` per area."""
     ne, r = (STATES_PER_AREA if zero else 0), 4 * N - 2
     steady = transient = growth = 0
     for i in range(network.n_areas):
