@@ -57,9 +57,11 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
+from pnsmpc.control.area_split import area_split
 from pnsmpc.control.protocol import ControllerSpec, ControlStep
 from pnsmpc.errors import ControllerConfigError, ModelError
 from pnsmpc.mpc.problem import MpcProblem
+from pnsmpc.qp.area_kkt import AreaKkt
 from pnsmpc.qp.soft import SparseSoftQp
 from pnsmpc.qp.sparse_box import SparseBoxQp
 from pnsmpc.settings import (
@@ -215,14 +217,27 @@ class SparseMpc:
         H, C, lb, ub, self._G_l, self._D_x, self._D_l = _assemble(pb, self._iu, self._ix, self.nz)
         self.H, self.C, self.lb, self.ub = H, C, lb, ub
         self.nnz_H, self.nnz_C = int(H.nnz), int(C.nnz)
-        self._Eb = np.vstack((pb.Eu, -pb.Eu, pb.Ex, -pb.Ex))
-        self._eb = np.concatenate((pb.u_upper, -pb.u_lower, pb.x_upper, -pb.x_lower))
+        Eb = sp.vstack((pb.Eu, -pb.Eu, pb.Ex, -pb.Ex), format="csr")
+        eb = np.concatenate((pb.u_upper, -pb.u_lower, pb.x_upper, -pb.x_lower))
+        self._Eb, self._eb = Eb[np.isfinite(eb)], eb[np.isfinite(eb)]  # the equilibrium's bounds
         self._soft: SparseSoftQp | None = None
         self._soft_entries, self._terminal_rows = self._soft_layout()
         self._dynamics_rows = np.setdiff1d(np.arange(C.shape[0]), self._terminal_rows)
         self._soft_variables = self.nz + self._soft_entries.size + self._terminal_rows.size
-        self.qp = SparseBoxQp(H, C, lb, ub, tol=self.tol)
+        self.qp = SparseBoxQp(H, C, lb, ub, tol=self.tol, kkt=self._area_kkt(H, C))
         self.reset()
+
+    def _area_kkt(self, H, C) -> AreaKkt | None:
+        """The KKT solver by areas (:mod:`pnsmpc.control.area_split`) when the problem has that
+        structure, with the map (x0, load) -> (-g, d); None: QDLDL's."""
+        K0 = sp.bmat([[H, C.T], [C, None]], format="csr")
+        split = area_split(self.problem, self._iu, self._ix, self.nz, K0)
+        if split is None:
+            return None
+        rhs_map = sp.bmat([[None, -self._G_l], [self._D_x, self._D_l]], format="csr")
+        kkt = AreaKkt(K0, *split, rhs_map=rhs_map)
+        kkt.check_regular()
+        return kkt
 
     def reset(self) -> None:
         """Forget the warm start, the previous plan and the counts (the soft re-solve keeps
@@ -232,8 +247,8 @@ class SparseMpc:
         self.status_counts: dict[str, int] = {}
 
     # ------------------------------------------------------------------ solves
-    def _solve(self, g, d):
-        res = self.qp.solve(g, d, warm=self._warm)
+    def _solve(self, g, d, theta=None):
+        res = self.qp.solve(g, d, warm=self._warm, theta=theta)
         ok = res.status == "optimal"
         self._warm = res.active if ok else ()
         info = {"kkt": res.kkt, "iterations": res.iterations, "active_bounds": len(res.active)}
@@ -296,7 +311,7 @@ class SparseMpc:
     def plan(self, x, load) -> tuple[np.ndarray, np.ndarray]:
         """Solve at ``(x, load)`` and return the verified predicted ``(X, U)``, shapes (N+1, n), (N, m)."""
         x, load = self._check_inputs(x, load)
-        ok, z, info = self._solve(*self.qp_data(x, load))
+        ok, z, info = self._solve(*self.qp_data(x, load), np.concatenate((x, load)))
         if not ok:
             raise ModelError(f"sparse QP has no verified solution: {info.get('detail')}")
         return self._unpack(z, x, load)
@@ -330,7 +345,7 @@ class SparseMpc:
             ok, z, info = False, None, {"reason": "infeasible_load",
                                         "detail": "equilibrium (xO, uO) outside the bounds"}
         else:
-            ok, z, info = self._solve(g, d)
+            ok, z, info = self._solve(g, d, np.concatenate((x, load)))
         terminal_active = False
         if ok and pb.terminal == "ellipsoid":
             dN = z[self._ix[-1]:] - pb.Ex @ load

@@ -40,15 +40,13 @@ import scipy.sparse.linalg as spla
 from scipy.optimize import linprog
 
 from pnsmpc.errors import ModelError
+from pnsmpc.qp.area_kkt import RefinedKkt
 from pnsmpc.settings import (
     FARKAS_FREE_TOL,
     SPARSE_DEPENDENCE_TOL,
     SPARSE_DIVERGENCE,
     SPARSE_FEASIBILITY_TOL,
-    SPARSE_MAX_REFINE,
-    SPARSE_REFINE_TOL,
     SPARSE_REGULARIZATION,
-    SPARSE_SINGULAR_TOL,
     VERIFY_TOL,
 )
 
@@ -92,8 +90,8 @@ class BoxQpSolution:
     extras: dict = field(default_factory=dict)
 
 
-class _Kkt:
-    """Exact solves with K0 = [[H, C'], [C, 0]]: regularized LDL' plus iterative refinement."""
+class _Kkt(RefinedKkt):
+    """Exact solves with K0 = [[H, C'], [C, 0]]: QDLDL's LDL' of K0 regularized by +-delta I, refined."""
 
     def __init__(self, H: sp.spmatrix, C: sp.spmatrix) -> None:
         nz, ne = H.shape[0], C.shape[0]
@@ -104,34 +102,13 @@ class _Kkt:
             self._ldl = qdldl.Solver(sp.csc_matrix(K + reg))
         except ValueError as exc:
             raise ModelError(f"the KKT matrix ({nz + ne} x {nz + ne}) could not be factorized: {exc}") from exc
-        self.K = K.tocsr()
-        self.n = nz + ne
-        self._norm_inf = float(abs(self.K).sum(axis=1).max())
-        probe = np.random.default_rng(0).standard_normal(self.n)
-        _, res = self.solve(probe)
+        super().__init__(K)
         # a singular K0 leaves a residual of the order of the right-hand side (y ~ 1/delta);
         # a regular one rounding level (5.6e-8 at 131000 unknowns, grid of 1000 areas)
-        if not res <= SPARSE_SINGULAR_TOL * max(1.0, np.abs(probe).max()):
-            raise ModelError(f"the KKT matrix ({self.n} x {self.n}) is singular: a test solve left residual "
-                                 f"{res:.1e} (C not of full row rank, e.g. x(N) = xO not reachable in N steps, "
-                                 f"or H not positive definite on the null space of C)")
+        self.check_regular()
 
-    def solve(self, rhs: np.ndarray) -> tuple[np.ndarray, float]:
-        """``(y, max|K0 y - rhs|)``."""
-        y = self._ldl.solve(rhs)
-        res = rhs - self.K @ y
-        err = float(np.abs(res).max())
-        tol = SPARSE_REFINE_TOL * max(1.0, float(np.abs(rhs).max()), self._norm_inf * float(np.abs(y).max()))
-        for _ in range(SPARSE_MAX_REFINE):
-            if err <= tol:
-                break
-            y_new = y + self._ldl.solve(res)
-            res_new = rhs - self.K @ y_new
-            err_new = float(np.abs(res_new).max())
-            if err_new >= err:
-                break
-            y, res, err = y_new, res_new, err_new
-        return y, err
+    def _raw(self, rhs: np.ndarray) -> np.ndarray:
+        return self._ldl.solve(rhs)
 
 
 class SparseBoxQp:
@@ -150,10 +127,13 @@ class SparseBoxQp:
         default up to 1024 and at most about 512 MB.
     tol : float
         Verification tolerance of an ``"optimal"`` answer.
+    kkt : RefinedKkt, optional
+        The solver of ``K0`` (e.g. :class:`pnsmpc.qp.area_kkt.AreaKkt`, which exploits a
+        structure of K0 that the caller knows); default QDLDL's (:class:`_Kkt`).
     """
 
     def __init__(self, H, C, lb, ub, *, max_iterations: int | None = None, column_cache: int | None = None,
-                 tol: float = VERIFY_TOL) -> None:
+                 tol: float = VERIFY_TOL, kkt: RefinedKkt | None = None) -> None:
         H, C = sp.csc_matrix(H), sp.csc_matrix(C)
         nz = H.shape[0]
         if H.shape != (nz, nz) or C.shape[1] != nz:
@@ -167,7 +147,9 @@ class SparseBoxQp:
         self.bounded = np.flatnonzero(np.isfinite(lb) | np.isfinite(ub))
         self._pos = {int(j): k for k, j in enumerate(self.bounded)}
         self._lb_b, self._ub_b = lb[self.bounded], ub[self.bounded]
-        self.kkt_matrix = _Kkt(H, C)
+        self.kkt_matrix = _Kkt(H, C) if kkt is None else kkt
+        if self.kkt_matrix.n != nz + self.ne:
+            raise ModelError(f"kkt solves {self.kkt_matrix.n} unknowns but K0 has {nz + self.ne}")
         self.max_iterations = 2 * self.bounded.size + 50 if max_iterations is None else int(max_iterations)
         self.tol = float(tol)
         self._cols: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()
@@ -193,11 +175,19 @@ class SparseBoxQp:
         return col
 
     # ------------------------------------------------------------------ solve
-    def solve(self, g, d, warm: tuple = ()) -> BoxQpSolution:
-        """Solve (QP) for ``(g, d)``, starting from the working set ``warm`` (``((j, side), ...)``)."""
+    def solve(self, g, d, warm: tuple = (), theta=None) -> BoxQpSolution:
+        """Solve (QP) for ``(g, d)``, starting from the working set ``warm`` (``((j, side), ...)``).
+
+        ``theta``: the parameter with ``(-g, d) = rhs_map @ theta`` of a ``kkt`` that has a
+        ``rhs_map`` (its first KKT solve then takes the precomputed path); ignored otherwise.
+        """
         t0 = time.perf_counter()
         g, d = np.asarray(g, dtype=float), np.asarray(d, dtype=float)
-        y0, _ = self.kkt_matrix.solve(np.concatenate((-g, d)))
+        rhs = np.concatenate((-g, d))
+        if theta is None or not self.kkt_matrix.has_map:
+            y0, _ = self.kkt_matrix.solve(rhs)
+        else:
+            y0, _ = self.kkt_matrix.solve_map(np.asarray(theta, dtype=float), rhs)
         y0b = y0[self.bounded]
         self._mu_limit = SPARSE_DIVERGENCE * max(1.0, float(np.abs(g).max(initial=0.0)))
         ws = SchurWorkingSet(self.bounded.size)
