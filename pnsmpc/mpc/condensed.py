@@ -37,7 +37,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from pnsmpc.errors import ModelError
-from pnsmpc.mpc.problem import MpcProblem
+from pnsmpc.mpc.problem import MpcProblem, as_csr
 from pnsmpc.qp.parametric import ParametricQp
 
 __all__ = ["CondensedQp", "build_condensed", "predicted_states"]
@@ -98,16 +98,19 @@ def _split(Gz: np.ndarray, Gth: np.ndarray, decided: np.ndarray, nth: int) -> tu
     return np.hstack((Gz, Gth[:, decided])), Gp
 
 
-def _times(Q: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """Q @ X, by a row scaling when Q is diagonal."""
-    d = np.diagonal(Q)
-    if np.count_nonzero(Q) == np.count_nonzero(d):
+def _times(Q, X: np.ndarray) -> np.ndarray:
+    """Q @ X (Q dense or sparse), by a row scaling when Q is diagonal."""
+    d = Q.diagonal()
+    if (Q.count_nonzero() if sp.issparse(Q) else np.count_nonzero(Q)) == np.count_nonzero(d):
         return d[:, None] * X
     return Q @ X
 
 
-def _operator(A: np.ndarray):
-    """A as a CSR matrix when at most a quarter of it is nonzero (Dss: neighbours only), else A."""
+def _operator(A):
+    """A (dense or sparse) as a CSR matrix when at most a quarter of it is nonzero (Dss:
+    neighbours only), else as a dense array."""
+    if sp.issparse(A):
+        return as_csr(A) if A.count_nonzero() <= 0.25 * A.shape[0] * A.shape[1] else A.toarray()
     if np.count_nonzero(A) <= 0.25 * A.size:
         return sp.csr_matrix(A)
     return A
@@ -141,7 +144,7 @@ def _cross(P: np.ndarray, Pw: np.ndarray, Q: np.ndarray, S: np.ndarray) -> np.nd
     # block (i, j), i >= j: sum_{s=0}^{N-2-i} G[s, s+i-j]; j > i: sum_{t=0}^{N-2-j} G[t+j-i, t]
     out[il, jl] = _diagonal_sums(G, s, t, valid)[N - 2 - il, il - jl]
     out[iu, ju] = _diagonal_sums(G, t, s, valid)[N - 2 - ju, ju - iu]
-    if np.any(S):
+    if S.count_nonzero() if sp.issparse(S) else np.any(S):
         T = P[::-1].transpose(1, 0, 2).reshape(n, N * m)  # [P_{N-1}, ..., P_0]
         Tw = Pw[::-1].transpose(1, 0, 2).reshape(n, N * q)
         return out.transpose(0, 2, 1, 3).reshape(N * m, N * q) + T.T @ (S @ Tw)

@@ -32,21 +32,38 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from pnsmpc.errors import ModelError
 from pnsmpc.network.layout import PM, PV, STATES_PER_AREA, THETA
-from pnsmpc.settings import PD_TOL, PSD_TOL, SYMMETRY_ATOL, SYMMETRY_RTOL
+from pnsmpc.settings import CONDENSED_MAX_STATES, PD_TOL, PSD_TOL, SYMMETRY_ATOL, SYMMETRY_RTOL
 
-__all__ = ["MpcProblem", "mpc_problem", "TERMINALS"]
+__all__ = ["MpcProblem", "mpc_problem", "TERMINALS", "as_csr", "dense"]
 
 TERMINALS = ("zero", "ellipsoid", "polytope")
+_CHECK_ROWS = 512  # rows per block of the symmetry check of a dense matrix
 
 
-def _matrix(name: str, value, shape: tuple[int, int]) -> np.ndarray:
-    arr = np.array(value, dtype=float)
+def as_csr(value) -> sp.csr_matrix:
+    """``value`` (dense or sparse) as a canonical CSR matrix: sorted indices, no duplicates, no stored zeros."""
+    out = sp.csr_matrix(value, dtype=float, copy=True)
+    out.sum_duplicates()
+    out.eliminate_zeros()
+    out.sort_indices()
+    return out
+
+
+def dense(value) -> np.ndarray:
+    """A problem matrix (dense or sparse) as a dense array."""
+    return value.toarray() if sp.issparse(value) else np.asarray(value)
+
+
+def _matrix(name: str, value, shape: tuple[int, int]):
+    """``value`` checked: a dense array stays a (copied) ndarray, a sparse one a canonical CSR matrix."""
+    arr = as_csr(value) if sp.issparse(value) else np.array(value, dtype=float)
     if arr.ndim != 2 or arr.shape != shape:
         raise ModelError(f"{name} has shape {arr.shape} but should be {shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.all(np.isfinite(arr.data if sp.issparse(arr) else arr)):
         raise ModelError(f"{name} contains non-finite entries")
     return arr
 
@@ -62,26 +79,54 @@ def _vector(name: str, value, size: int) -> np.ndarray:
     return arr
 
 
-def _check_psd(name: str, mat: np.ndarray, strict: bool) -> None:
-    """Symmetry and (semi)definiteness; a diagonal matrix needs no eigendecomposition."""
-    scale = max(1.0, np.abs(mat).max()) if mat.size else 1.0
-    if not np.allclose(mat, mat.T, rtol=SYMMETRY_RTOL, atol=SYMMETRY_ATOL * scale):
+def _abs_max(mat) -> float:
+    return float(abs(mat).max()) if sp.issparse(mat) else float(np.abs(mat).max())
+
+
+def _is_symmetric(mat, scale: float) -> bool:
+    """``mat`` equals its transpose to SYMMETRY_RTOL/ATOL (a dense one by row blocks: no n x n temporary)."""
+    atol = SYMMETRY_ATOL * scale
+    if sp.issparse(mat):  # against the largest entry (the dense check is entrywise)
+        return _abs_max(mat - mat.T) <= atol + SYMMETRY_RTOL * scale
+    for lo in range(0, mat.shape[0], _CHECK_ROWS):
+        rows = mat[lo:lo + _CHECK_ROWS]
+        if not np.allclose(rows, mat[:, lo:lo + _CHECK_ROWS].T, rtol=SYMMETRY_RTOL, atol=atol):
+            return False
+    return True
+
+
+def _min_eigenvalue(mat) -> float:
+    """Least eigenvalue of a symmetric matrix; a diagonal one needs no eigendecomposition."""
+    diag = mat.diagonal()
+    nnz = mat.count_nonzero() if sp.issparse(mat) else np.count_nonzero(mat)
+    if nnz == np.count_nonzero(diag):  # diagonal: its entries are the eigenvalues
+        return float(diag.min())
+    dense = mat.toarray() if sp.issparse(mat) else mat
+    return float(np.linalg.eigvalsh(0.5 * (dense + dense.T)).min())
+
+
+def _check_psd(name: str, mat, strict: bool) -> None:
+    """Symmetry and (semi)definiteness of a dense or sparse matrix."""
+    scale = max(1.0, _abs_max(mat)) if mat.shape[0] else 1.0
+    if not _is_symmetric(mat, scale):
         raise ModelError(f"{name} should be symmetric")
-    if not mat.size:
+    if not mat.shape[0]:
         return
-    diag = np.diagonal(mat)
-    if np.count_nonzero(mat) == np.count_nonzero(diag):  # diagonal: its entries are the eigenvalues
-        eig_min = diag.min()
-    else:
-        eig_min = np.linalg.eigvalsh(0.5 * (mat + mat.T)).min()
+    eig_min = _min_eigenvalue(mat)
     if strict and eig_min <= PD_TOL * scale:
         raise ModelError(f"{name} should be positive definite (min eigenvalue {eig_min:.3g})")
     if not strict and eig_min < -PSD_TOL * scale:
         raise ModelError(f"{name} should be positive semidefinite (min eigenvalue {eig_min:.3g})")
 
 
-def _dims(A, B, L) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    A = np.array(A, dtype=float)
+def _symmetrized(mat):
+    """``(mat + mat')/2`` (a sparse matrix stays canonical CSR)."""
+    return as_csr(0.5 * (mat + mat.T)) if sp.issparse(mat) else 0.5 * (mat + mat.T)
+
+
+def _dims(A, B, L):
+    if not sp.issparse(A):
+        A = np.array(A, dtype=float)
     if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] == 0:
         raise ModelError(f"A has shape {A.shape} but should be square (n, n) with n >= 1")
     n = A.shape[0]
@@ -100,10 +145,14 @@ class MpcProblem:
 
     Attributes
     ----------
-    A, B, L : ndarray, shapes (n, n), (n, m), (n, p)
+    A : ndarray or scipy.sparse matrix, shape (n, n)
+    B, L : ndarray, shapes (n, m), (n, p)
         Prediction model x(k+1) = A x(k) + B u(k) + L l + W w(k).
-    Q, R : ndarray, shapes (n, n), (m, m)
+    Q, R : ndarray or scipy.sparse matrix, shapes (n, n), (m, m)
         Stage weights (Q positive semidefinite, R positive definite).
+
+    ``A``, ``Q``, ``R`` and ``S`` keep their form: a dense array stays a dense array, a sparse
+    matrix becomes a canonical CSR matrix (:func:`as_csr`).
     N : int
         Horizon.
     x_lower, x_upper, u_lower, u_upper : ndarray, shapes (n,), (m,)
@@ -111,8 +160,8 @@ class MpcProblem:
     Ex, Eu : ndarray, shapes (n, p), (m, p)
         Equilibrium maps xO = Ex l, uO = Eu l.
     terminal : {"zero", "ellipsoid", "polytope"}
-    S : ndarray, shape (n, n), optional
-        Terminal weight (and ellipsoid shape); zero for "zero".
+    S : ndarray or scipy.sparse matrix, shape (n, n), optional
+        Terminal weight (and ellipsoid shape); for "zero" an empty sparse matrix when omitted.
     level : float
         Terminal ellipsoid level.
     W : ndarray, shape (n, q), optional
@@ -155,8 +204,8 @@ class MpcProblem:
         self.R = _matrix("R", self.R, (m, m))
         _check_psd("Q", self.Q, strict=False)
         _check_psd("R", self.R, strict=True)
-        self.Q = 0.5 * (self.Q + self.Q.T)
-        self.R = 0.5 * (self.R + self.R.T)
+        self.Q = _symmetrized(self.Q)
+        self.R = _symmetrized(self.R)
         if isinstance(self.N, bool) or int(self.N) != self.N or int(self.N) < 1:
             raise ModelError(f"N is {self.N!r} but should be an integer >= 1")
         self.N = int(self.N)
@@ -201,11 +250,11 @@ class MpcProblem:
         if self.S is None:
             if self.terminal == "ellipsoid":
                 raise ModelError("terminal 'ellipsoid' needs S")
-            self.S = np.zeros((n, n))
+            self.S = sp.csr_matrix((n, n))
         self.S = _matrix("S", self.S, (n, n))
         _check_psd("S", self.S, strict=self.terminal == "ellipsoid")
-        self.S = 0.5 * (self.S + self.S.T)
-        if self.terminal == "zero" and np.any(self.S != 0.0):
+        self.S = _symmetrized(self.S)
+        if self.terminal == "zero" and (self.S.nnz if sp.issparse(self.S) else np.count_nonzero(self.S)):
             raise ModelError("terminal 'zero' needs S = 0 (x(N) = xO makes S irrelevant)")
         self.level = float(self.level)
         if not np.isfinite(self.level) or self.level <= 0.0:
@@ -312,7 +361,8 @@ class MpcProblem:
 
         ``terminal`` accepts "zero", "ellipsoid", and the benchmark's names "full"/"diag"
         (both mean "ellipsoid": the difference is only in how S was designed). ``W`` is an
-        optional exogenous-input matrix (see the module docstring).
+        optional exogenous-input matrix (see the module docstring). With a sparse ``A`` the
+        weight Q is a sparse diagonal, else a dense one.
         """
         B = np.asarray(B, dtype=float)
         M = B.shape[1] if B.ndim == 2 else 0
@@ -326,6 +376,8 @@ class MpcProblem:
         u_max = _vector("u_max", u_max, M)
         if np.any(theta_max <= 0) or np.any(u_max <= 0):
             raise ModelError("theta_max and u_max should be > 0")
+        q_all = np.tile(q_diag, M)
+        Q = sp.diags(q_all, format="csr") if sp.issparse(A) else np.diag(q_all)
         Ex = np.zeros((n, M))
         for i in range(M):
             Ex[STATES_PER_AREA * i + PM, i] = 1.0
@@ -334,7 +386,7 @@ class MpcProblem:
         x_upper[THETA::STATES_PER_AREA] = theta_max
         if terminal in ("full", "diag"):
             terminal = "ellipsoid"
-        return cls(A=A, B=B, L=L, Q=np.diag(np.tile(q_diag, M)), R=float(r) * np.eye(M), N=N,
+        return cls(A=A, B=B, L=L, Q=Q, R=float(r) * np.eye(M), N=N,
                    x_lower=-x_upper, x_upper=x_upper, u_lower=-u_max, u_upper=u_max,
                    Ex=Ex, Eu=np.eye(M), terminal=terminal, S=S, level=level, W=W)
 
@@ -355,8 +407,16 @@ def mpc_problem(network, model, S: np.ndarray | None = None, level: float = 1.0)
     Returns
     -------
     MpcProblem
+        With the model's sparse A (and a sparse Q) when the model is stored by areas and has
+        more than :data:`pnsmpc.settings.CONDENSED_MAX_STATES` states (the sizes where the
+        sparse formulation is the default): no dense n x n matrix is built; the dense
+        matrices otherwise.
     """
     settings = network.mpc
+    if model.partition is not None and model.n_states > CONDENSED_MAX_STATES:
+        A, B, L = model.A_sparse, model.B_sparse.toarray(), model.L_sparse.toarray()
+    else:
+        A, B, L = model.A, model.B, model.L
     return MpcProblem.for_power_network(
-        model.A, model.B, model.L, theta_max=network.theta_max, u_max=network.u_max, N=settings.N,
+        A, B, L, theta_max=network.theta_max, u_max=network.u_max, N=settings.N,
         q_diag=settings.Q, r=settings.R, terminal="zero" if S is None else "ellipsoid", S=S, level=level)

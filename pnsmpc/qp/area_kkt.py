@@ -24,6 +24,8 @@ Every solve is refined iteratively against the exact ``K0`` (:class:`RefinedKkt`
 
 from __future__ import annotations
 
+import heapq
+
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
@@ -155,19 +157,13 @@ class AreaKkt(RefinedKkt):
         sel = ir & ~ic
         K_IG[owner[r[sel]], local[r[sel]], local[c[sel]]] = v[sel]
         sel = ~ir & ~ic
-        pairs = owner[r[sel]] * M + owner[c[sel]]
-        blocks: dict[tuple[int, int], np.ndarray] = {}
-        order = np.argsort(pairs, kind="stable")
-        bounds = np.flatnonzero(np.diff(pairs[order])) + 1
-        rr, cc, vv = local[r[sel]][order], local[c[sel]][order], v[sel][order]
-        for chunk in np.split(np.arange(order.size), bounds):
-            if not chunk.size:
-                continue
-            a, b = divmod(int(pairs[order[chunk[0]]]), M)
-            blk = blocks.setdefault((a, b), np.zeros((n_g, n_g)))
-            blk[rr[chunk], cc[chunk]] = vv[chunk]
-        self._K_GI = sp.csr_matrix((v[~ir & ic], (r[~ir & ic], c[~ir & ic])), shape=(self.n_e, self.n_e))
-        self._K_GI = self._K_GI[self.interface.ravel()][:, self.interior.ravel()]
+        pairs, inv = np.unique(owner[r[sel]] * M + owner[c[sel]], return_inverse=True)
+        stack = np.zeros((pairs.size, n_g, n_g))
+        stack[inv, local[r[sel]], local[c[sel]]] = v[sel]
+        blocks = {divmod(int(pq), M): stack[k] for k, pq in enumerate(pairs)}
+        sel = ~ir & ic
+        self._K_GI = sp.csr_matrix((v[sel], (owner[r[sel]] * n_g + local[r[sel]], owner[c[sel]] * n_i + local[c[sel]])),
+                                   shape=(M * n_g, M * n_i))
         return K_I, K_IG, blocks
 
     def _interiors(self, K_I: np.ndarray, K_IG: np.ndarray, blocks: dict, local) -> None:
@@ -211,12 +207,19 @@ class AreaKkt(RefinedKkt):
                 off[key] = blk if a < b else blk.T.copy()
         alive = set(range(M))
         steps = []
-        while alive:
-            v = min(alive, key=lambda x: (len(adj[x]), x))
-            if len(adj[v]) >= AREA_KKT_ROOT_DENSITY * (len(alive) - 1) and len(alive) > 1:
+        heap = [(len(adj[a]), a) for a in range(M)]
+        heapq.heapify(heap)
+        while heap:
+            deg, v = heapq.heappop(heap)
+            if v not in alive or deg != len(adj[v]):
+                continue  # a stale entry
+            if deg >= AREA_KKT_ROOT_DENSITY * (len(alive) - 1) and len(alive) > 1:
                 break
-            steps.append(self._eliminate(v, adj, diag, off))
+            step = self._eliminate(v, adj, diag, off)
+            steps.append(step)
             alive.discard(v)
+            for b in step[1]:
+                heapq.heappush(heap, (len(adj[b]), b))
         self._root = np.array(sorted(alive), dtype=int)
         self._root_lu = self._dense_root(self._root, diag, off) if self._root.size else None
         self._groups = self._group(steps)

@@ -14,7 +14,7 @@ import cvxpy as cp
 import numpy as np
 
 from pnsmpc.errors import ModelError
-from pnsmpc.mpc.problem import MpcProblem
+from pnsmpc.mpc.problem import MpcProblem, dense
 
 HIGH_ACCURACY = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12,
                  "tol_ktratio": 1e-10, "max_iter": 400}
@@ -41,7 +41,7 @@ class ClarabelMpc:
         U = cp.Variable((N, m))
         xO = pb.Ex @ self.load
         uO = pb.Eu @ self.load
-        Qh, Rh, Sh = _sqrt_psd(pb.Q), _sqrt_psd(pb.R), _sqrt_psd(pb.S)
+        Qh, Rh, Sh = _sqrt_psd(dense(pb.Q)), _sqrt_psd(dense(pb.R)), _sqrt_psd(dense(pb.S))
         cost = 0
         cons = [X[0] == self.x0]
         for k in range(N):

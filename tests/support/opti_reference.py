@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from pnsmpc.io.native import native_stdout_silenced
-from pnsmpc.mpc.problem import MpcProblem
+from pnsmpc.mpc.problem import MpcProblem, dense
 
 
 class OptiReferenceMpc:
@@ -52,7 +52,7 @@ class OptiReferenceMpc:
         for k in range(N):
             cost += ca.bilin(pb.Q, X[:, k] - xO, X[:, k] - xO)
             cost += ca.bilin(pb.R, U[:, k] - uO, U[:, k] - uO)
-        cost += ca.bilin(pb.S, X[:, N] - xO, X[:, N] - xO)
+        cost += ca.bilin(dense(pb.S), X[:, N] - xO, X[:, N] - xO)
         opti.minimize(cost)
         for k in range(N):
             for j in range(m):
