@@ -33,10 +33,12 @@ import scipy.sparse as sp
 from pnsmpc.errors import ModelError
 from pnsmpc.settings import SPARSE_MAX_REFINE, SPARSE_REFINE_TOL, SPARSE_SINGULAR_TOL
 
-__all__ = ["AREA_KKT_CHUNK", "AREA_KKT_ROOT_DENSITY", "AreaKkt", "RefinedKkt"]
+__all__ = ["AREA_KKT_CHUNK", "AREA_KKT_PADDING", "AREA_KKT_ROOT_DENSITY", "AreaKkt", "RefinedKkt"]
 
 AREA_KKT_CHUNK = 128
 """Areas whose interiors are inverted in one batch (bounds the temporaries)."""
+AREA_KKT_PADDING = 0.25
+"""Largest share of zero blocks added to a solve group by padding (see ``AreaKkt._group``)."""
 AREA_KKT_ROOT_DENSITY = 0.4
 """The elimination stops, and the remaining areas form the dense root, when the area of least
 degree is coupled to at least this fraction of the other remaining areas."""
@@ -207,11 +209,12 @@ class AreaKkt(RefinedKkt):
                 off[key] = blk if a < b else blk.T.copy()
         alive = set(range(M))
         steps = []
-        heap = [(len(adj[a]), a) for a in range(M)]
+        depth = np.zeros(M, dtype=int)  # ties of degree go to the shallower area: fewer solve groups
+        heap = [(len(adj[a]), 0, a) for a in range(M)]
         heapq.heapify(heap)
         while heap:
-            deg, v = heapq.heappop(heap)
-            if v not in alive or deg != len(adj[v]):
+            deg, dep, v = heapq.heappop(heap)
+            if v not in alive or deg != len(adj[v]) or dep != depth[v]:
                 continue  # a stale entry
             if deg >= AREA_KKT_ROOT_DENSITY * (len(alive) - 1) and len(alive) > 1:
                 break
@@ -219,7 +222,8 @@ class AreaKkt(RefinedKkt):
             steps.append(step)
             alive.discard(v)
             for b in step[1]:
-                heapq.heappush(heap, (len(adj[b]), b))
+                depth[b] = max(depth[b], depth[v] + 1)
+                heapq.heappush(heap, (len(adj[b]), int(depth[b]), b))
         self._root = np.array(sorted(alive), dtype=int)
         self._root_lu = self._dense_root(self._root, diag, off) if self._root.size else None
         self._groups = self._group(steps)
@@ -244,21 +248,19 @@ class AreaKkt(RefinedKkt):
         F = np.hstack([off.pop((min(v, b), max(v, b))) if v < b else off.pop((b, v)).T for b in B]) \
             if B else np.zeros((n_g, 0))
         W = sla.lu_solve((lu, piv), F, check_finite=False)
-        U = F.T @ W
-        for p, b in enumerate(B):
-            rows = slice(p * n_g, (p + 1) * n_g)
-            diag[b] -= U[rows, rows]
-            for q in range(p + 1, len(B)):
-                c = B[q]
-                blk = U[rows, q * n_g:(q + 1) * n_g]
-                key = (min(b, c), max(b, c))
-                upd = blk if b < c else blk.T
+        d = len(B)
+        U = (F.T @ W).reshape(d, n_g, d, n_g)
+        coupled = set(B)
+        for p, b in enumerate(B):  # B is sorted: the blocks (b, c), c after b, are stored as they are
+            diag[b] -= U[p, :, p]
+            for q in range(p + 1, d):
+                key = (b, B[q])
                 if key in off:
-                    off[key] -= upd
+                    off[key] -= U[p, :, q]
                 else:
-                    off[key] = -upd
-                adj[b].add(c)
-                adj[c].add(b)
+                    off[key] = -U[p, :, q]
+            adj[b] |= coupled
+            adj[b].discard(b)
             adj[b].discard(v)
         adj[v] = set()
         return v, B, Dinv, W
@@ -279,33 +281,54 @@ class AreaKkt(RefinedKkt):
         return lu, piv
 
     def _group(self, steps: list) -> list:
-        """The eliminations as groups of equal depth in the elimination tree and equal width:
-        (areas, coupled areas, U^-1 stack, L^-1 P' stack, W stack, scatter) with scatter = (order, starts,
-        targets) summing the group's updates per coupled area."""
-        depth = {}
+        """The eliminations as groups of one depth in the elimination tree: (areas, coupled
+        areas, U^-1 stack, L^-1 P' stack, W stack, scatter). Within a depth the areas are
+        taken by increasing number of coupled areas and padded to the group's largest (the
+        padding points to the unused area M, with zero blocks of W) while that adds at most
+        AREA_KKT_PADDING of the group's blocks; scatter = (order, starts, targets) sums the
+        group's updates per coupled area."""
+        M, n_g = self.M, self.n_g
+        depth = np.zeros(M + 1, dtype=int)
         for v, B, _, _ in steps:
-            depth.setdefault(v, 0)
             for b in B:
-                depth[b] = max(depth.get(b, 0), depth[v] + 1)
-        groups: dict[tuple[int, int], list] = {}
+                depth[b] = max(depth[b], depth[v] + 1)
+        by_depth: dict[int, list] = {}
         for step in steps:
-            groups.setdefault((depth[step[0]], len(step[1])), []).append(step)
+            by_depth.setdefault(int(depth[step[0]]), []).append(step)
         out = []
-        for key in sorted(groups):
-            g = groups[key]
-            Bs = np.array([s[1] for s in g], dtype=int).reshape(len(g), -1)
-            flat = Bs.ravel()
-            order = np.argsort(flat, kind="stable")
-            targets, starts = np.unique(flat[order], return_index=True)
-            out.append((np.array([s[0] for s in g]), Bs, np.stack([s[2][0] for s in g]),
-                        np.stack([s[2][1] for s in g]), np.stack([s[3] for s in g]), (order, starts, targets)))
+        for d in sorted(by_depth):
+            batch: list = []
+            for step in sorted(by_depth[d], key=lambda st: len(st[1])):
+                width = len(step[1])
+                used = sum(len(st[1]) for st in batch) + width
+                if batch and (len(batch) + 1) * width > (1.0 + AREA_KKT_PADDING) * used:
+                    out.append(self._batch(batch))
+                    batch = []
+                batch.append(step)
+            out.append(self._batch(batch))
         return out
+
+    def _batch(self, batch: list) -> tuple:
+        M, n_g = self.M, self.n_g
+        width = max(len(st[1]) for st in batch)
+        Bs = np.full((len(batch), width), M)
+        W = np.zeros((len(batch), n_g, n_g * width))
+        for i, (_, B, _, Wi) in enumerate(batch):
+            Bs[i, :len(B)] = B
+            W[i, :, :Wi.shape[1]] = Wi
+        flat = Bs.ravel()
+        order = np.argsort(flat, kind="stable")
+        order = order[flat[order] < M]
+        targets, starts = np.unique(flat[order], return_index=True)
+        return (np.array([st[0] for st in batch]), Bs, np.stack([st[2][0] for st in batch]),
+                np.stack([st[2][1] for st in batch]), W, (order, starts, targets))
 
     # ------------------------------------------------------------------ solves
     def _solve_interface(self, t: np.ndarray) -> np.ndarray:
         """S^-1 t for t of shape (M, n_g)."""
         n_g = self.n_g
-        b = t.copy()
+        b = np.zeros((self.M + 1, n_g))  # row M: the padding of the groups (stays zero where read)
+        b[:self.M] = t
         for vs, Bs, U_inv, L_inv, W, (order, starts, targets) in self._groups:
             bv = b[vs]
             if Bs.shape[1]:
@@ -318,7 +341,7 @@ class AreaKkt(RefinedKkt):
             if Bs.shape[1]:
                 xb = b[Bs].reshape(len(vs), -1)
                 b[vs] -= (W @ xb[:, :, None])[:, :, 0]
-        return b
+        return b[:self.M]
 
     def _finish(self, w: np.ndarray, r_g: np.ndarray) -> np.ndarray:
         """Given w = K_II^-1 r_I (M, n_i) and r_G (M, n_g): the solution's first n0 entries."""
