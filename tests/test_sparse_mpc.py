@@ -7,17 +7,21 @@ constraints; the box-QP solver alone on a problem with a hand-computed solution.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from pnsmpc import continuous_model, discretize, load_scenario
 from pnsmpc.control import sparse as sparse_module
+from pnsmpc.control.area_split import area_split
 from pnsmpc.control.centralized import CentralizedMpc
 from pnsmpc.control.sparse import SparseMpc, choose_formulation
 from pnsmpc.errors import ControllerConfigError, ModelError
 from pnsmpc.io.native import native_stdout_silenced
 from pnsmpc.mpc.problem import MpcProblem
 from pnsmpc.network.synthetic import synthetic_network
+from pnsmpc.qp.area_kkt import AreaKkt
 from pnsmpc.qp.soft import SoftSolution, SparseSoftQp
 from pnsmpc.qp.sparse_box import SparseBoxQp
 from pnsmpc.settings import VERIFY_TOL
@@ -295,3 +299,110 @@ def test_choose_formulation():
         choose_formulation(0, 15)
     with pytest.raises(ModelError, match="terminal"):
         choose_formulation(400, 15, "box")
+
+
+# --------------------------------------------------------------------------- the KKT solver by areas
+def _area_parts(M, topology):
+    net = synthetic_network(M, topology, seed=2, Tsim=30)
+    _, pb = _problem(net)
+    ctrl = SparseMpc(pb)
+    return net, pb, ctrl
+
+
+@pytest.mark.parametrize("topology", ["ring_chords", "grid"])
+def test_area_kkt_solves_the_kkt_system(topology):
+    """AreaKkt (interiors by area, the angle interface by block elimination) against SuperLU
+    on the same KKT matrix: backward error at rounding level before any refinement, the same
+    solution, and the mapped right-hand side equal to the explicit one."""
+    import scipy.sparse.linalg as spla
+
+    net, pb, ctrl = _area_parts(24, topology)
+    kkt = ctrl.qp.kkt_matrix
+    assert isinstance(kkt, AreaKkt) and kkt.n_i == 9 * pb.N - 4 and kkt.n_g == 2 * (pb.N - 1)
+    rng = np.random.default_rng(3)
+    rhs = rng.standard_normal(kkt.n)
+    ref = spla.spsolve(kkt.K.tocsc(), rhs)
+    raw = kkt._raw(rhs)
+    scale = kkt._norm_inf * np.abs(raw).max()
+    assert np.abs(kkt.K @ raw - rhs).max() <= 1e-14 * scale
+    assert np.abs(raw - ref).max() <= 1e-9 * np.abs(ref).max()
+    x, load = rng.standard_normal(pb.n) * 0.01, net.load_profile()[20]
+    g, d = ctrl.qp_data(x, load)
+    y_map, err = kkt.solve_map(np.concatenate((x, load)))
+    y, _ = kkt.solve(np.concatenate((-g, d)))
+    assert err <= 1e-14 * kkt._norm_inf * np.abs(y_map).max()
+    assert np.abs(y_map - y).max() <= 1e-10 * np.abs(y).max()
+
+
+def test_area_kkt_only_for_the_area_structure():
+    # the D model couples every state of every area: QDLDL's factorization
+    _, pb = _problem(load_scenario(1), "D")
+    assert not isinstance(SparseMpc(pb).qp.kkt_matrix, AreaKkt)
+    _, pb = _problem(load_scenario(2))  # Dss: by areas
+    assert isinstance(SparseMpc(pb).qp.kkt_matrix, AreaKkt)
+
+
+def test_area_split_refuses_other_structures():
+    net = synthetic_network(6, "ring_chords", seed=1, Tsim=30)
+    mod, pb = _problem(net)
+    ctrl = SparseMpc(pb)
+    args = (ctrl._iu, ctrl._ix, ctrl.nz, ctrl.qp.kkt_matrix.K)
+    assert area_split(pb, *args) is not None
+    A = mod.A.copy()
+    A[0, 4] *= 1.5  # area 0's coupling to area 1 no longer parallel to its other couplings
+    assert area_split(dataclasses.replace(pb, A=A), *args) is None
+    A = mod.A.copy()
+    A[0, 5] = 1e-3  # a coupling to a speed, not an angle
+    assert area_split(dataclasses.replace(pb, A=A), *args) is None
+    B = pb.B.copy()
+    B[4, 0] = 0.1  # input 0 acting on area 1
+    assert area_split(dataclasses.replace(pb, B=B), *args) is None
+
+
+def test_area_kkt_refuses_a_split_that_does_not_fit():
+    net, pb, ctrl = _area_parts(6, "ring_chords")
+    Ke, interior, interface = area_split(pb, ctrl._iu, ctrl._ix, ctrl.nz, ctrl.qp.kkt_matrix.K)
+    swapped = interior.copy()
+    swapped[[0, 1], 0] = swapped[[1, 0], 0]  # area 0's first input listed as area 1's
+    with pytest.raises(ModelError, match="coupled to another area"):
+        AreaKkt(ctrl.qp.kkt_matrix.K, Ke, swapped, interface)
+
+
+def test_large_problem_is_stored_sparse_and_gives_the_same_controller():
+    """Above CONDENSED_MAX_STATES mpc_problem keeps the model's sparse A, a sparse diagonal Q
+    and an empty sparse S; the condensed controller on it equals the one on the dense
+    problem, and both formulations agree."""
+    import scipy.sparse as sp
+
+    from pnsmpc.mpc.problem import mpc_problem
+
+    net = synthetic_network(12, "ring_chords", seed=1, Tsim=30)
+    mod = discretize(continuous_model(net), "Dss", net.Ts)
+    pb = mpc_problem(net, mod)
+    assert sp.issparse(pb.A) and sp.issparse(pb.Q) and sp.issparse(pb.S) and pb.S.nnz == 0
+    dense = MpcProblem.for_power_network(mod.A, mod.B, mod.L, theta_max=net.theta_max, u_max=net.u_max,
+                                         N=net.mpc.N, q_diag=net.mpc.Q, r=net.mpc.R)
+    assert isinstance(dense.A, np.ndarray) and isinstance(dense.Q, np.ndarray)
+    a, b, c = CentralizedMpc(pb), CentralizedMpc(dense), SparseMpc(pb)
+    x = np.zeros(pb.n)
+    for load in net.load_profile()[:30:3]:
+        ua, ub, uc = a.step(x, load).u, b.step(x, load).u, c.step(x, load).u
+        assert np.abs(ua - ub).max() <= 1e-12 and np.abs(ua - uc).max() <= 1e-8
+        x = mod.step(x, ua, load)
+    assert np.abs(x).max() > 1e-3
+
+
+def test_sparse_problem_checks():
+    import scipy.sparse as sp
+
+    _, pb = _problem(synthetic_network(4, "ring_chords", seed=1, Tsim=30))
+    Q = sp.lil_matrix(pb.Q)
+    Q[0, 1] = 1.0
+    with pytest.raises(ModelError, match="symmetric"):
+        dataclasses.replace(pb, A=sp.csr_matrix(pb.A), Q=Q.tocsr())
+    with pytest.raises(ModelError, match="semidefinite"):
+        dataclasses.replace(pb, Q=-sp.csr_matrix(pb.Q))
+    with pytest.raises(ModelError, match="S = 0"):
+        dataclasses.replace(pb, S=sp.identity(pb.n, format="csr"))
+    with pytest.raises(ModelError, match="non-finite"):
+        dataclasses.replace(pb, A=sp.csr_matrix(pb.A) * np.inf)

@@ -59,13 +59,15 @@ class RefinedKkt:
     def _raw(self, rhs: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
-    def solve(self, rhs: np.ndarray) -> tuple[np.ndarray, float]:
-        """``(y, max|K y - rhs|)``."""
-        return self.refine(rhs, self._raw(rhs))
+    def solve(self, rhs: np.ndarray, with_product: bool = False) -> tuple:
+        """``(y, max|K y - rhs|)``, and ``K y`` when ``with_product``."""
+        return self.refine(rhs, self._raw(rhs), with_product)
 
-    def refine(self, rhs: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
-        """Iterative refinement of ``y`` towards ``K^-1 rhs``; ``(y, max|K y - rhs|)``."""
-        res = rhs - self.K @ y
+    def refine(self, rhs: np.ndarray, y: np.ndarray, with_product: bool = False) -> tuple:
+        """Iterative refinement of ``y`` towards ``K^-1 rhs``; ``(y, max|K y - rhs|)``, and
+        ``K y`` when ``with_product``."""
+        Ky = self.K @ y
+        res = rhs - Ky
         err = float(np.abs(res).max(initial=0.0))
         tol = SPARSE_REFINE_TOL * max(1.0, float(np.abs(rhs).max(initial=0.0)),
                                       self._norm_inf * float(np.abs(y).max(initial=0.0)))
@@ -73,12 +75,13 @@ class RefinedKkt:
             if err <= tol:
                 break
             y_new = y + self._raw(res)
-            res_new = rhs - self.K @ y_new
+            Ky_new = self.K @ y_new
+            res_new = rhs - Ky_new
             err_new = float(np.abs(res_new).max())
             if err_new >= err:
                 break
-            y, res, err = y_new, res_new, err_new
-        return y, err
+            y, Ky, res, err = y_new, Ky_new, res_new, err_new
+        return (y, err, Ky) if with_product else (y, err)
 
     def check_regular(self) -> None:
         """Refuse a singular ``K``: a test solve leaves a residual of the order of the right-hand side.
@@ -390,11 +393,12 @@ class AreaKkt(RefinedKkt):
         self._T = sp.csr_matrix((T[keep], (rows[keep], cols[keep])), shape=(M * n_i, self._rhs_map.shape[1]))
         self.has_map = True
 
-    def solve_map(self, theta: np.ndarray, rhs: np.ndarray | None = None) -> tuple[np.ndarray, float]:
-        """``(y, max|K y - rhs|)`` for ``rhs = rhs_map @ theta`` (interiors from the precomputed map);
-        ``rhs``: that product when the caller has it."""
+    def solve_map(self, theta: np.ndarray, rhs: np.ndarray | None = None, with_product: bool = False) -> tuple:
+        """``(y, max|K y - rhs|)`` for ``rhs = rhs_map @ theta`` (interiors from the precomputed
+        map), and ``K y`` when ``with_product``; ``rhs``: that product when the caller has it."""
         if self._T is None:
             raise ModelError("AreaKkt.solve_map: built without rhs_map")
         w = (self._T @ theta).reshape(self.M, self.n_i)
-        y = self._finish(w, (self._RG @ theta).reshape(self.M, self.n_g))
-        return self.refine(self._rhs_map @ theta if rhs is None else rhs, y)
+        r_g = (self._RG @ theta).reshape(self.M, self.n_g) if self._RG.nnz else np.zeros((self.M, self.n_g))
+        y = self._finish(w, r_g)
+        return self.refine(self._rhs_map @ theta if rhs is None else rhs, y, with_product)

@@ -185,9 +185,9 @@ class SparseBoxQp:
         g, d = np.asarray(g, dtype=float), np.asarray(d, dtype=float)
         rhs = np.concatenate((-g, d))
         if theta is None or not self.kkt_matrix.has_map:
-            y0, _ = self.kkt_matrix.solve(rhs)
+            y0, _, Ky0 = self.kkt_matrix.solve(rhs, with_product=True)
         else:
-            y0, _ = self.kkt_matrix.solve_map(np.asarray(theta, dtype=float), rhs)
+            y0, _, Ky0 = self.kkt_matrix.solve_map(np.asarray(theta, dtype=float), rhs, with_product=True)
         y0b = y0[self.bounded]
         self._mu_limit = SPARSE_DIVERGENCE * max(1.0, float(np.abs(g).max(initial=0.0)))
         ws = SchurWorkingSet(self.bounded.size)
@@ -201,7 +201,7 @@ class SparseBoxQp:
         z, nu = y[:self.nz], y[self.nz:]
         mu_full = np.zeros(self.nz)
         mu_full[self.bounded[ws.ks]] = ws.mu
-        kkt = self.kkt_residual(z, nu, mu_full, g, d)
+        kkt = self.kkt_residual(z, nu, mu_full, g, d, Ky=None if ws.ks else Ky0)  # y = y0: K y known
         if status == "optimal" and not kkt <= self.tol:
             status = "inaccurate"
         active = tuple((int(self.bounded[k]), int(ws.side[k])) for k in ws.ks)
@@ -344,21 +344,23 @@ class SparseBoxQp:
         return float(res.fun) if res.status == 0 else float("inf")
 
     # ------------------------------------------------------------------ verification
-    def kkt_residual(self, z, nu, mu, g, d) -> float:
+    def kkt_residual(self, z, nu, mu, g, d, Ky=None) -> float:
         """Worst KKT residual of (QP) at ``(z, nu, mu)``: :func:`box_qp_kkt_residual`."""
-        return box_qp_kkt_residual(self.H, self.C, self.lb, self.ub, z, nu, mu, g, d, CT=self._CT)
+        return box_qp_kkt_residual(self.H, self.C, self.lb, self.ub, z, nu, mu, g, d, CT=self._CT, Ky=Ky)
 
 
-def box_qp_kkt_residual(H, C, lb, ub, z, nu, mu, g, d, *, CT=None) -> float:
+def box_qp_kkt_residual(H, C, lb, ub, z, nu, mu, g, d, *, CT=None, Ky=None) -> float:
     """Worst KKT residual of (QP) at ``(z, nu, mu)`` (CasADi's sign convention).
 
     Stationarity ``H z + g + C'nu + mu`` relative to ``max(1, max|g|)``; absolute:
     equalities ``C z - d``, bound violations, and complementarity (a positive multiplier
     times the gap to its upper bound, a negative one times the gap to its lower bound; a
-    multiplier on a missing bound makes the residual infinite).
+    multiplier on a missing bound makes the residual infinite). ``Ky``: the product
+    ``[[H, C'], [C, 0]] @ (z, nu)`` when the caller has it (it is then not recomputed).
     """
-    stat = H @ z + g + (C.T if CT is None else CT) @ nu + mu
-    eq = C @ z - d
+    nz = z.size
+    stat = (H @ z + (C.T if CT is None else CT) @ nu if Ky is None else Ky[:nz]) + g + mu
+    eq = (C @ z if Ky is None else Ky[nz:]) - d
     viol = np.maximum(z - ub, lb - z)
     with np.errstate(invalid="ignore"):
         comp_up = np.where(mu > 0, mu * (ub - z), 0.0)
