@@ -128,6 +128,9 @@ class AreaKkt(RefinedKkt):
         self.M, self.n_i = self.interior.shape
         self.n_g = self.interface.shape[1]
         self.n_e = Ke.shape[0]
+        where = np.empty(self.n_e, dtype=int)  # position of each unknown in (interiors, interfaces)
+        where[np.concatenate((self.interior.ravel(), self.interface.ravel()))] = np.arange(self.n_e)
+        self._gather = where[:self.n]
         K_I, K_IG, blocks = self._split(sp.coo_matrix(Ke))
         self._T = self._RG = None
         local = self._map_columns(sp.csr_matrix(rhs_map)) if rhs_map is not None else None
@@ -289,8 +292,8 @@ class AreaKkt(RefinedKkt):
         taken by increasing number of coupled areas and padded to the group's largest (the
         padding points to the unused area M, with zero blocks of W) while that adds at most
         AREA_KKT_PADDING of the group's blocks; scatter = (order, starts, targets) sums the
-        group's updates per coupled area."""
-        M, n_g = self.M, self.n_g
+        group's updates per coupled area (order None: each coupled area once, targets = them)."""
+        M = self.M
         depth = np.zeros(M + 1, dtype=int)
         for v, B, _, _ in steps:
             for b in B:
@@ -320,9 +323,12 @@ class AreaKkt(RefinedKkt):
             Bs[i, :len(B)] = B
             W[i, :, :Wi.shape[1]] = Wi
         flat = Bs.ravel()
-        order = np.argsort(flat, kind="stable")
-        order = order[flat[order] < M]
-        targets, starts = np.unique(flat[order], return_index=True)
+        if np.unique(flat).size == flat.size and not np.any(flat == M):
+            order, starts, targets = None, None, flat
+        else:
+            order = np.argsort(flat, kind="stable")
+            order = order[flat[order] < M]
+            targets, starts = np.unique(flat[order], return_index=True)
         return (np.array([st[0] for st in batch]), Bs, np.stack([st[2][0] for st in batch]),
                 np.stack([st[2][1] for st in batch]), W, (order, starts, targets))
 
@@ -336,7 +342,10 @@ class AreaKkt(RefinedKkt):
             bv = b[vs]
             if Bs.shape[1]:
                 upd = (bv[:, None, :] @ W)[:, 0, :].reshape(-1, n_g)
-                b[targets] -= np.add.reduceat(upd[order], starts, axis=0)
+                if order is None:  # every coupled area once in the group
+                    b[targets] -= upd
+                else:
+                    b[targets] -= np.add.reduceat(upd[order], starts, axis=0)
             b[vs] = (U_inv @ (L_inv @ bv[:, :, None]))[:, :, 0]
         if self._root_lu is not None:
             b[self._root] = sla.lu_solve(self._root_lu, b[self._root].ravel(), check_finite=False).reshape(-1, n_g)
@@ -351,10 +360,7 @@ class AreaKkt(RefinedKkt):
         t = r_g - (self._K_GI @ w.ravel()).reshape(self.M, self.n_g)
         y_g = self._solve_interface(t)
         y_i = w - (self._Z @ y_g[:, :, None])[:, :, 0]
-        y = np.empty(self.n_e)
-        y[self.interior] = y_i
-        y[self.interface] = y_g
-        return y[:self.n]
+        return np.concatenate((y_i.ravel(), y_g.ravel()))[self._gather]
 
     def _raw(self, rhs: np.ndarray) -> np.ndarray:
         r = np.zeros(self.n_e)
