@@ -44,6 +44,54 @@ AREA_KKT_ROOT_DENSITY = 0.4
 degree is coupled to at least this fraction of the other remaining areas."""
 
 
+class _SymmetricFactor:
+    """``A = P L D L' P'`` of a dense symmetric matrix (Bunch-Kaufman, LAPACK ``sytrf``: half
+    the work of an LU), solved by two triangular solves and D's 1x1/2x2 blocks."""
+
+    def __init__(self, A: np.ndarray) -> None:
+        lu, d, perm = sla.ldl(A, lower=True, hermitian=True, overwrite_a=True, check_finite=False)
+        self.L = np.ascontiguousarray(lu[perm])
+        self.perm = perm
+        try:
+            self.D_inv = sp.csr_matrix(np.linalg.inv(d)) if d.shape[0] <= 1 else _block_inverse(d)
+        except np.linalg.LinAlgError as exc:
+            raise ModelError("AreaKkt: the interface root block is singular") from exc
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        z = sla.solve_triangular(self.L, b[self.perm], lower=True, unit_diagonal=True, check_finite=False)
+        z = sla.solve_triangular(self.L, self.D_inv @ z, lower=True, unit_diagonal=True, trans="T",
+                                 check_finite=False)
+        out = np.empty_like(z)
+        out[self.perm] = z
+        return out
+
+
+def _block_inverse(d: np.ndarray) -> sp.csr_matrix:
+    """The inverse of a block-diagonal matrix of 1x1 and 2x2 blocks (tridiagonal ``d``), sparse."""
+    n = d.shape[0]
+    sub = np.diagonal(d, -1)
+    rows, cols, vals = [], [], []
+    i = 0
+    while i < n:
+        if i + 1 < n and sub[i] != 0.0:
+            blk = np.linalg.inv(d[i:i + 2, i:i + 2])
+            rows += [i, i, i + 1, i + 1]
+            cols += [i, i + 1, i, i + 1]
+            vals += list(blk.ravel())
+            i += 2
+        else:
+            if d[i, i] == 0.0:
+                raise np.linalg.LinAlgError("zero pivot")
+            rows.append(i)
+            cols.append(i)
+            vals.append(1.0 / d[i, i])
+            i += 1
+    out = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
+    if not np.all(np.isfinite(out.data)):
+        raise np.linalg.LinAlgError("singular pivot")
+    return out
+
+
 class RefinedKkt:
     """Solves with the exact matrix ``K`` by a factorization of (a matrix close to) it,
     refined iteratively: subclasses give ``_raw(rhs)``, an approximate ``K^-1 rhs``, and may
@@ -281,10 +329,7 @@ class AreaKkt(RefinedKkt):
                 if key in off:
                     dense[p * n_g:(p + 1) * n_g, q * n_g:(q + 1) * n_g] = off[key]
                     dense[q * n_g:(q + 1) * n_g, p * n_g:(p + 1) * n_g] = off[key].T
-        lu, piv = sla.lu_factor(dense, check_finite=False, overwrite_a=True)
-        if not np.all(np.isfinite(lu)) or np.min(np.abs(np.diagonal(lu))) == 0.0:
-            raise ModelError("AreaKkt: the interface root block is singular")
-        return lu, piv
+        return _SymmetricFactor(dense)
 
     def _group(self, steps: list) -> list:
         """The eliminations as groups of one depth in the elimination tree: (areas, coupled
@@ -348,7 +393,7 @@ class AreaKkt(RefinedKkt):
                     b[targets] -= np.add.reduceat(upd[order], starts, axis=0)
             b[vs] = (U_inv @ (L_inv @ bv[:, :, None]))[:, :, 0]
         if self._root_lu is not None:
-            b[self._root] = sla.lu_solve(self._root_lu, b[self._root].ravel(), check_finite=False).reshape(-1, n_g)
+            b[self._root] = self._root_lu.solve(b[self._root].ravel()).reshape(-1, n_g)
         for vs, Bs, _, _, W, _ in reversed(self._groups):
             if Bs.shape[1]:
                 xb = b[Bs].reshape(len(vs), -1)
