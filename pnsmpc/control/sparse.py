@@ -19,10 +19,15 @@ tie-line graph), and the KKT matrix ``[[H, C'], [C, 0]]`` does not depend on
 ``(x0, load)``.
 
 The QP is solved by :class:`pnsmpc.qp.sparse_box.SparseBoxQp` (``solver="schur"``, the one
-solver of this formulation): a dual active-set method on one sparse LDL' factorization of
-that KKT matrix (made when the controller is built), working-set changes by Schur
-complement, warm-started from the previous step's active set. Per step: one sparse solve
-plus one per new active bound. Every answer is verified on the QP data (stationarity,
+solver of this formulation): a dual active-set method on one factorization of that KKT
+matrix (made when the controller is built), working-set changes by Schur complement,
+warm-started from the previous step's active set. Per step: one KKT solve plus one per
+new active bound. The factorization is by areas (:class:`pnsmpc.qp.area_kkt.AreaKkt` on the
+split of :mod:`pnsmpc.control.area_split`) when the problem has the structure of a
+power network's ``Dss`` model (one input and four states per area, diagonal weights,
+neighbours coupled through rank-one angle columns, terminal "zero"); the step's first
+solve then takes the interiors' part from a precomputed map of ``(x0, load)``. Otherwise
+it is QDLDL's sparse LDL' (AMD ordering). Every answer is verified on the QP data (stationarity,
 equalities, bounds, multiplier signs and complementarity;
 :func:`pnsmpc.qp.sparse_box.box_qp_kkt_residual`) and is ``"optimal"`` only when the worst
 residual is at most the verification tolerance (:data:`pnsmpc.settings.VERIFY_TOL`).

@@ -10,14 +10,16 @@ right-hand side). The unknowns of ``Ke`` are split into M groups (areas), each w
     Ke = [[K_II, K_IG],      K_II = blkdiag(K_1, ..., K_M)        (n_i x n_i blocks)
           [K_GI, K_GG]]      K_IG = blkdiag(E_1, ..., E_M)        (n_i x n_g blocks)
 
-The interiors are eliminated area by area (dense, batched): ``Z_a = K_a^-1 E_a`` and the
-interface Schur complement ``S = K_GG - blkdiag(E_a' Z_a)``, sparse with ``n_g x n_g``
-blocks on the area graph of ``K_GG``. ``S`` is factorized by block elimination in a
-minimum-degree order of that graph (one ``n_g x n_g`` pivot block per area, its fill
-blocks dense) until the remaining areas are nearly all coupled; they form one dense root
-block (LU with partial pivoting). The solve phase runs the eliminated areas in groups
-of equal depth in the elimination tree and equal number of coupled areas (one batched
-product per group and pass).
+The interiors are eliminated area by area (dense LU with partial pivoting of each
+``K_a``): ``Z_a = K_a^-1 E_a`` and the interface Schur complement
+``S = K_GG - blkdiag(E_a' Z_a)``, sparse with ``n_g x n_g`` blocks on the area graph of
+``K_GG``. ``S`` is factorized by block elimination in a minimum-degree order of that graph
+(one ``n_g x n_g`` pivot block per area, LU with partial pivoting, its fill blocks dense)
+until the remaining areas are nearly all coupled; they form one dense root block
+(Bunch-Kaufman LDL'). A solve is then: the interiors' part (per area, or from a
+precomputed map of the right-hand side), a forward and a backward pass over the
+eliminated areas in groups of one depth of the elimination tree (a few batched products
+per group), the root's two triangular solves, and ``y_I = w - Z y_G``.
 
 Every solve is refined iteratively against the exact ``K0`` (:class:`RefinedKkt`).
 """
@@ -33,10 +35,8 @@ import scipy.sparse as sp
 from pnsmpc.errors import ModelError
 from pnsmpc.settings import SPARSE_MAX_REFINE, SPARSE_REFINE_TOL, SPARSE_SINGULAR_TOL
 
-__all__ = ["AREA_KKT_CHUNK", "AREA_KKT_PADDING", "AREA_KKT_ROOT_DENSITY", "AreaKkt", "RefinedKkt"]
+__all__ = ["AREA_KKT_PADDING", "AREA_KKT_ROOT_DENSITY", "AreaKkt", "RefinedKkt"]
 
-AREA_KKT_CHUNK = 128
-"""Areas whose interiors are inverted in one batch (bounds the temporaries)."""
 AREA_KKT_PADDING = 0.25
 """Largest share of zero blocks added to a solve group by padding (see ``AreaKkt._group``)."""
 AREA_KKT_ROOT_DENSITY = 0.4
@@ -229,20 +229,14 @@ class AreaKkt(RefinedKkt):
         self._lu = [sla.lu_factor(K_I[a], check_finite=False) for a in range(M)]
         if any(not np.all(np.isfinite(lu)) or np.min(np.abs(np.diagonal(lu))) == 0.0 for lu, _ in self._lu):
             raise ModelError("AreaKkt: an interior block is singular")
-        width = 0 if local is None else local.shape[2]
-        self._Z = np.empty_like(K_IG)
-        T = None if local is None else np.empty_like(local)
-        for lo in range(0, M, AREA_KKT_CHUNK):
-            hi = min(M, lo + AREA_KKT_CHUNK)
-            rhs = K_IG[lo:hi] if local is None else np.concatenate((K_IG[lo:hi], local[lo:hi]), axis=2)
-            X = np.stack([sla.lu_solve(self._lu[a], rhs[a - lo], check_finite=False) for a in range(lo, hi)])
-            self._Z[lo:hi] = X[:, :, :n_g]
-            if width:
-                T[lo:hi] = X[:, :, n_g:]
-            corr = np.swapaxes(K_IG[lo:hi], 1, 2) @ self._Z[lo:hi]
-            for a in range(lo, hi):
-                blk = blocks.setdefault((a, a), np.zeros((n_g, n_g)))
-                blk -= corr[a - lo]
+        rhs = K_IG if local is None else np.concatenate((K_IG, local), axis=2)
+        X = np.stack([sla.lu_solve(self._lu[a], rhs[a], check_finite=False) for a in range(M)])
+        self._Z = np.ascontiguousarray(X[:, :, :n_g])
+        T = X[:, :, n_g:]
+        corr = np.swapaxes(K_IG, 1, 2) @ self._Z
+        for a in range(M):
+            blk = blocks.setdefault((a, a), np.zeros((n_g, n_g)))
+            blk -= corr[a]
         if local is not None:
             self._store_map(T)
 

@@ -10,8 +10,9 @@ row rank) are sparse. The KKT matrix of the equality-constrained problem::
     K0 = [[H, C'], [C, 0]]
 
 does not depend on ``(g, d)`` nor on which bounds are active: it is factorized **once**
-(QDLDL's sparse LDL' with an AMD ordering, of ``K0`` regularized by ``+-delta I``; every
-solve is refined iteratively against the exact ``K0``). A working set ``W`` of active
+(by default QDLDL's sparse LDL' with an AMD ordering, of ``K0`` regularized by
+``+-delta I``; or by a solver the caller gives, e.g. :class:`pnsmpc.qp.area_kkt.AreaKkt`;
+every solve is refined iteratively against the exact ``K0``). A working set ``W`` of active
 bounds ``z_j = b_j`` is handled by the Schur complement: with ``Y = K0^-1 E_W`` (one
 cached column ``K0^-1 e_j`` per bound index ever used),
 ``S_W = E_W' Y``, ``mu = S_W^-1 (y0_W - b_W)`` and ``y = y0 - Y mu``.
