@@ -14,7 +14,7 @@ import pytest
 
 from pnsmpc import continuous_model, discretize, load_scenario
 from pnsmpc.control import sparse as sparse_module
-from pnsmpc.control.area_split import area_split
+from pnsmpc.control.area_split import AREA_SPLIT_MAX_HORIZON, area_split
 from pnsmpc.control.centralized import CentralizedMpc
 from pnsmpc.control.sparse import SparseMpc, choose_formulation
 from pnsmpc.errors import ControllerConfigError, ModelError
@@ -357,6 +357,8 @@ def test_area_split_refuses_other_structures():
     B = pb.B.copy()
     B[4, 0] = 0.1  # input 0 acting on area 1
     assert area_split(dataclasses.replace(pb, B=B), *args) is None
+    _, long = _problem(net, N=AREA_SPLIT_MAX_HORIZON + 1)  # interiors dense in time: QDLDL's factor instead
+    assert not isinstance(SparseMpc(long).qp.kkt_matrix, AreaKkt)
 
 
 def test_area_kkt_refuses_a_split_that_does_not_fit():

@@ -98,7 +98,10 @@ def _controller(pb, kind: str, what: str):
         for name in plugins[1:]:
             t = time.perf_counter()
             bare[name] = (sparse_conic(ctrl, name)[1], time.perf_counter() - t)
-        size = {"nz": int(ctrl.nz), "nnz_H": ctrl.nnz_H, "nnz_C": ctrl.nnz_C}
+        kkt = ctrl.qp.kkt_matrix
+        size = {"nz": int(ctrl.nz), "nnz_H": ctrl.nnz_H, "nnz_C": ctrl.nnz_C, "kkt_solver": type(kkt).__name__}
+        if hasattr(kkt, "interface_entries"):  # AreaKkt: the interface factor's entries, the root's areas
+            size.update(kkt_interface_entries=kkt.interface_entries, kkt_root_areas=kkt.root_areas)
     else:
         raise ValueError(f"case kind: expected condensed or sparse, found {kind!r}")
     return ctrl, build, bare, size

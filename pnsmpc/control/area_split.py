@@ -25,7 +25,13 @@ import scipy.sparse as sp
 from pnsmpc.mpc.problem import MpcProblem
 from pnsmpc.network.layout import STATES_PER_AREA, THETA
 
-__all__ = ["RANK_ONE_RTOL", "area_split"]
+__all__ = ["AREA_SPLIT_MAX_HORIZON", "RANK_ONE_RTOL", "area_split"]
+
+AREA_SPLIT_MAX_HORIZON = 30
+"""Longest horizon of the split: an area's interior (``9 N - 4`` unknowns) is factorized
+dense, ``8 (9 N)^2`` bytes per area (137 MB at N = 15 and 1000 areas, 570 MB at N = 30),
+where QDLDL's factor keeps the time stages sparse (at N = 400 and 10 areas the interiors
+would take 1 GB, the LDL' factor 0.15 GB)."""
 
 RANK_ONE_RTOL = 1e-12
 """An angle column counts as a multiple of ``v_i`` when its remainder is at most this
@@ -81,11 +87,12 @@ def area_split(pb: MpcProblem, iu: list[int], ix: list[int], nz: int, K0: sp.spm
     Returns
     -------
     tuple or None
-        None when the problem does not have the structure of the module docstring
-        (4 states and one input per area, diagonal weights, rank-one angle couplings, N >= 2).
+        None when the problem does not have the structure of the module docstring (4 states
+        and one input per area, diagonal weights, rank-one angle couplings) or its horizon is
+        not in ``2 .. AREA_SPLIT_MAX_HORIZON``.
     """
     n, M, N = pb.n, pb.m, pb.N
-    if pb.terminal != "zero" or pb.q or N < 2 or n != STATES_PER_AREA * M:
+    if pb.terminal != "zero" or pb.q or not 2 <= N <= AREA_SPLIT_MAX_HORIZON or n != STATES_PER_AREA * M:
         return None
     A, B = sp.csr_matrix(pb.A), sp.coo_matrix(pb.B)
     if np.any(B.row[B.data != 0] // STATES_PER_AREA != B.col[B.data != 0]):

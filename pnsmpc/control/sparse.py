@@ -25,7 +25,8 @@ warm-started from the previous step's active set. Per step: one KKT solve plus o
 new active bound. The factorization is by areas (:class:`pnsmpc.qp.area_kkt.AreaKkt` on the
 split of :mod:`pnsmpc.control.area_split`) when the problem has the structure of a
 power network's ``Dss`` model (one input and four states per area, diagonal weights,
-neighbours coupled through rank-one angle columns, terminal "zero"); the step's first
+neighbours coupled through rank-one angle columns, terminal "zero", horizon at most
+:data:`pnsmpc.control.area_split.AREA_SPLIT_MAX_HORIZON`); the step's first
 solve then takes the interiors' part from a precomputed map of ``(x0, load)``. Otherwise
 it is QDLDL's sparse LDL' (AMD ordering). Every answer is verified on the QP data (stationarity,
 equalities, bounds, multiplier signs and complementarity;

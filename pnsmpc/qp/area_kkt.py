@@ -163,6 +163,15 @@ class AreaKkt(RefinedKkt):
         A map ``theta -> rhs`` for :meth:`solve_map` (the interiors' part of ``K^-1 rhs_map``
         is precomputed).
 
+    Attributes
+    ----------
+    M, n_i, n_g : int
+        Areas, interior and interface unknowns per area.
+    root_areas : int
+        Areas of the dense root block.
+    interface_entries : int
+        Stored entries of the interface factor (what one solve reads, the coupling blocks twice).
+
     Raises
     ------
     ModelError
@@ -223,10 +232,11 @@ class AreaKkt(RefinedKkt):
         return K_I, K_IG, blocks
 
     def _interiors(self, K_I: np.ndarray, K_IG: np.ndarray, blocks: dict, local) -> None:
-        """Per area: the LU of K_a, Z_a = K_a^-1 E_a, the map's K_a^-1 (rhs_map rows) and the
-        interface diagonal block of S."""
+        """Per area: the LU of K_a (in the memory of ``K_I``), Z_a = K_a^-1 E_a, the map's
+        K_a^-1 (rhs_map rows) and the interface diagonal block of S."""
         M, n_g = self.M, self.n_g
-        self._lu = [sla.lu_factor(K_I[a], check_finite=False) for a in range(M)]
+        # K_a is symmetric: its transpose is K_a in Fortran order, factorized in place
+        self._lu = [sla.lu_factor(K_I[a].T, overwrite_a=True, check_finite=False) for a in range(M)]
         if any(not np.all(np.isfinite(lu)) or np.min(np.abs(np.diagonal(lu))) == 0.0 for lu, _ in self._lu):
             raise ModelError("AreaKkt: an interior block is singular")
         rhs = K_IG if local is None else np.concatenate((K_IG, local), axis=2)
@@ -274,8 +284,10 @@ class AreaKkt(RefinedKkt):
                 heapq.heappush(heap, (len(adj[b]), int(depth[b]), b))
         self._root = np.array(sorted(alive), dtype=int)
         self._root_lu = self._dense_root(self._root, diag, off) if self._root.size else None
+        self.root_areas = int(self._root.size)
         self._groups = self._group(steps)
-        self.interface_entries = int(sum(W.size + U.size + L.size for _, _, U, L, W, _ in self._groups) + self._root.size ** 2 * self.n_g ** 2)
+        self.interface_entries = int(sum(W.size + U.size + L.size for _, _, U, L, W, _ in self._groups)
+                                     + (self._root.size * self.n_g) ** 2)
 
     def _eliminate(self, v: int, adj: list, diag: dict, off: dict):
         """Pivot on area v: W = D_v^-1 [S_vb ...], S_bc -= S_bv W_c; returns (v, B, (U^-1, L^-1 P'), W)
