@@ -408,3 +408,13 @@ def test_sparse_problem_checks():
         dataclasses.replace(pb, S=sp.identity(pb.n, format="csr"))
     with pytest.raises(ModelError, match="non-finite"):
         dataclasses.replace(pb, A=sp.csr_matrix(pb.A) * np.inf)
+
+
+def test_area_kkt_with_an_area_without_ties_equals_condensed():
+    net = synthetic_network(8, "ring_chords", seed=1, Tsim=30)
+    net = dataclasses.replace(net, ties=tuple(t for t in net.ties if 3 not in t.between))
+    assert isinstance(SparseMpc(_problem(net)[1]).qp.kkt_matrix, AreaKkt)
+    rows, x = _compare(net, 30)
+    assert all(a == "optimal" and b == "optimal" for a, b, *_ in rows)
+    assert max(r[2] for r in rows) <= 1e-8
+    assert np.abs(x).max() > 1e-3

@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from pnsmpc.mpc.problem import MpcProblem
-from pnsmpc.network.layout import STATES_PER_AREA, THETA
+from pnsmpc.network.layout import OMEGA, STATES_PER_AREA, THETA
 
 __all__ = ["AREA_SPLIT_MAX_HORIZON", "RANK_ONE_RTOL", "area_split"]
 
@@ -65,6 +65,7 @@ def _couplings(A: sp.csr_matrix, M: int):
         if norms[k] > best[pi[k]]:
             best[pi[k]] = norms[k]
             v[pi[k]] = cols[k] / norms[k]
+    v[best < 0, OMEGA] = 1.0  # an area without ties: any v_i (its s_i = 0 by its sigma_i row)
     coef = np.einsum("kq,kq->k", cols, v[pi])
     rest = np.linalg.norm(cols - coef[:, None] * v[pi], axis=1)
     if np.any(rest > RANK_ONE_RTOL * norms):
