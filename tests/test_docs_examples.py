@@ -6,8 +6,8 @@ also on ``sys.path`` (``docs_examples: run-from-root``: in the repository's root
 examples that read ``tests/data``). A block whose first line is ``# file: NAME.py`` is not
 executed: it is written to that file in the temporary folder (a module the page's later
 blocks import, e.g. a user's controller factory). Every ```` ```toml ```` block of such a page
-that starts with ``name =`` is a whole network file and must read as one. A page whose
-examples use :mod:`experiments.andes` is skipped when ANDES is not installed.
+that starts with ``name =`` is a whole network file and must read as one. ANDES is a test
+dependency: the ANDES page's examples run too.
 """
 
 from __future__ import annotations
@@ -54,8 +54,6 @@ def test_pages_are_marked():
 
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: p.relative_to(DOCS).as_posix())
 def test_python_examples_run(page, tmp_path, monkeypatch):
-    if "experiments.andes" in page.read_text():
-        pytest.importorskip("andes", reason="the page's examples need ANDES (pip install '.[andes]')")
     monkeypatch.chdir(ROOT if mode(page) == "run-from-root" else tmp_path)
     monkeypatch.syspath_prepend(str(tmp_path))
     namespace: dict = {"__name__": "__docs__"}
